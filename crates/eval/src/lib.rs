@@ -1,0 +1,1 @@
+//! Lock-step evaluation: reproduces the paper's Tables I and II.

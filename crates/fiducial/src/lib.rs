@@ -1,0 +1,1 @@
+//! Fiducial marker detection and pose estimation.

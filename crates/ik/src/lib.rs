@@ -1,0 +1,1 @@
+//! Collision-aware inverse kinematics: the real-time step IK and the random-restart solver.

@@ -1,0 +1,1 @@
+//! Simulator: scenarios, simulated RGB-D cameras, simulated arm and ground-truth metrics.

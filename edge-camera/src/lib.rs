@@ -1,0 +1,1 @@
+//! Edge camera agent: a depth source, fiducial detection, compression and publication over Zenoh.

@@ -1,0 +1,3 @@
+//! The `edge-camera` binary: a thin shell over the library.
+
+fn main() {}

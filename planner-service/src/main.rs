@@ -1,0 +1,3 @@
+//! The `planner-service` binary: a thin shell over the library.
+
+fn main() {}

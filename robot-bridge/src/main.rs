@@ -1,0 +1,3 @@
+//! The `robot-bridge` binary: a thin shell over the library.
+
+fn main() {}

@@ -1,0 +1,1 @@
+//! Helpers for the system tests: locating the built binaries, free ports, timeouts.
