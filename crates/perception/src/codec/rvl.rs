@@ -1,0 +1,332 @@
+//! RVL: run-length and variable-length coding of depth (A. D. Wilson, "Fast Lossless Depth
+//! Image Compression", ISS 2017).
+//!
+//! The image is scanned in row-major order as alternating runs: a run of zeros (invalid
+//! pixels), then a run of valid pixels. Each run length is written as a variable-length
+//! integer; each valid pixel is written as the zig-zag mapped difference from the previous
+//! valid pixel. Variable-length integers are written three bits at a time, lowest first,
+//! in 4-bit nibbles whose top bit says "more follow". Nibbles are packed eight to a 32-bit
+//! word, the first nibble in the word's top bits, and words are stored little-endian.
+//! That is the layout of the paper's reference code on a little-endian machine.
+//!
+//! This module is written from the paper's description; it adds nothing to the stream (no
+//! header): the caller knows the pixel count from the frame's metadata.
+//!
+//! The decoder is total. It reads words through bounds-checked slices, checks that every
+//! run fits in the remaining pixels and that each value fits in 16 bits, and rejects a
+//! payload that ends early ([`CodecError::Truncated`]) or carries data past the last
+//! pixel ([`CodecError::Inflated`]).
+
+use super::{CodecError, WordSource};
+
+/// The largest RVL stream, in bytes, that `pixel_count` pixels can produce.
+///
+/// Worst case per pixel: a value needs at most 6 nibbles (17-bit zig-zag delta), and a
+/// pixel can open a run of zeros and a run of valid pixels, each of at most 11 nibbles
+/// (32-bit lengths). The bound is loose but linear.
+pub fn max_encoded_len(pixel_count: usize) -> usize {
+    let nibbles = pixel_count
+        .saturating_mul(6 + 2 * 11)
+        .saturating_add(2 * 11);
+    nibbles.div_ceil(8).saturating_mul(4)
+}
+
+/// Packs nibbles into 32-bit words, first nibble in the top bits.
+struct NibbleWriter<'a> {
+    out: &'a mut Vec<u8>,
+    word: u32,
+    nibbles_in_word: u32,
+}
+
+impl<'a> NibbleWriter<'a> {
+    fn new(out: &'a mut Vec<u8>) -> Self {
+        Self {
+            out,
+            word: 0,
+            nibbles_in_word: 0,
+        }
+    }
+
+    #[inline(always)]
+    fn put_nibble(&mut self, nibble: u32) {
+        self.word = (self.word << 4) | nibble;
+        self.nibbles_in_word += 1;
+        if self.nibbles_in_word == 8 {
+            self.out.extend_from_slice(&self.word.to_le_bytes());
+            self.word = 0;
+            self.nibbles_in_word = 0;
+        }
+    }
+
+    #[inline(always)]
+    fn put_vle(&mut self, mut value: u32) {
+        loop {
+            let mut nibble = value & 0x7;
+            value >>= 3;
+            if value != 0 {
+                nibble |= 0x8;
+            }
+            self.put_nibble(nibble);
+            if value == 0 {
+                break;
+            }
+        }
+    }
+
+    fn finish(mut self) {
+        if self.nibbles_in_word > 0 {
+            self.word <<= 4 * (8 - self.nibbles_in_word);
+            self.out.extend_from_slice(&self.word.to_le_bytes());
+        }
+    }
+}
+
+/// Zig-zag maps a signed delta to an unsigned value (0, -1, 1, -2, ... → 0, 1, 2, 3, ...).
+#[inline(always)]
+fn zigzag(delta: i32) -> u32 {
+    ((delta << 1) ^ (delta >> 31)) as u32
+}
+
+#[inline(always)]
+fn unzigzag(value: u32) -> i32 {
+    ((value >> 1) as i32) ^ -((value & 1) as i32)
+}
+
+/// Appends the RVL encoding of `pixels` to `out` (which is not cleared).
+pub fn encode_into(pixels: &[u16], out: &mut Vec<u8>) {
+    // Typical depth compresses 3–5:1; reserve for 2:1 so that most frames never regrow.
+    out.reserve(pixels.len());
+    let mut writer = NibbleWriter::new(out);
+    let mut previous: i32 = 0;
+    let mut i = 0;
+    let n = pixels.len();
+    while i < n {
+        let zeros_start = i;
+        while i < n && pixels[i] == 0 {
+            i += 1;
+        }
+        writer.put_vle((i - zeros_start) as u32);
+        let valid_start = i;
+        while i < n && pixels[i] != 0 {
+            i += 1;
+        }
+        writer.put_vle((i - valid_start) as u32);
+        for &pixel in &pixels[valid_start..i] {
+            let current = i32::from(pixel);
+            writer.put_vle(zigzag(current - previous));
+            previous = current;
+        }
+    }
+    writer.finish();
+}
+
+/// Words of an in-memory RVL payload, bounds-checked.
+struct SliceWords<'a> {
+    words: std::slice::ChunksExact<'a, u8>,
+}
+
+impl WordSource for SliceWords<'_> {
+    #[inline(always)]
+    fn next_word(&mut self) -> Result<Option<u32>, CodecError> {
+        Ok(self
+            .words
+            .next()
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])))
+    }
+
+    fn finish(&mut self) -> Result<(), CodecError> {
+        if self.words.next().is_some() {
+            return Err(CodecError::Inflated { codec: "rvl" });
+        }
+        Ok(())
+    }
+}
+
+/// Reads nibbles from a word source, first nibble in a word's top bits.
+struct NibbleReader<'a, S: WordSource> {
+    source: &'a mut S,
+    word: u32,
+    nibbles_left: u32,
+}
+
+const VLE_TOO_LONG: CodecError = CodecError::Malformed {
+    codec: "rvl",
+    reason: "variable-length integer longer than 32 bits",
+};
+
+impl<S: WordSource> NibbleReader<'_, S> {
+    #[inline(always)]
+    fn next_nibble(&mut self) -> Result<u32, CodecError> {
+        if self.nibbles_left == 0 {
+            self.word = self
+                .source
+                .next_word()?
+                .ok_or(CodecError::Truncated { codec: "rvl" })?;
+            self.nibbles_left = 8;
+        }
+        self.nibbles_left -= 1;
+        Ok((self.word >> (4 * self.nibbles_left)) & 0xF)
+    }
+
+    /// A variable-length integer of at most 32 bits (11 nibbles).
+    #[inline(always)]
+    fn next_vle(&mut self) -> Result<u32, CodecError> {
+        let mut value: u64 = 0;
+        let mut shift = 0u32;
+        loop {
+            let nibble = self.next_nibble()?;
+            value |= u64::from(nibble & 0x7) << shift;
+            if nibble & 0x8 == 0 {
+                break;
+            }
+            shift += 3;
+            if shift > 30 {
+                return Err(VLE_TOO_LONG);
+            }
+        }
+        u32::try_from(value).map_err(|_| VLE_TOO_LONG)
+    }
+
+    /// Succeeds when nothing but zero padding is left.
+    fn finish(self) -> Result<(), CodecError> {
+        let padding_mask = if self.nibbles_left == 0 {
+            0
+        } else {
+            (1u32 << (4 * self.nibbles_left)) - 1
+        };
+        if self.word & padding_mask != 0 {
+            return Err(CodecError::Inflated { codec: "rvl" });
+        }
+        self.source.finish()
+    }
+}
+
+/// Decodes an RVL stream into `out`, whose length is the frame's pixel count.
+pub fn decode_into(payload: &[u8], out: &mut [u16]) -> Result<(), CodecError> {
+    if !payload.len().is_multiple_of(4) {
+        return Err(CodecError::Malformed {
+            codec: "rvl",
+            reason: "payload length is not a whole number of 32-bit words",
+        });
+    }
+    let mut source = SliceWords {
+        words: payload.chunks_exact(4),
+    };
+    decode_from(&mut source, out)
+}
+
+/// Decodes an RVL stream pulled from `source` into `out`.
+pub(crate) fn decode_from<S: WordSource>(
+    source: &mut S,
+    out: &mut [u16],
+) -> Result<(), CodecError> {
+    let mut reader = NibbleReader {
+        source,
+        word: 0,
+        nibbles_left: 0,
+    };
+    let n = out.len();
+    let mut previous: i32 = 0;
+    let mut i = 0;
+    while i < n {
+        let zeros = reader.next_vle()? as usize;
+        if zeros > n - i {
+            return Err(CodecError::Malformed {
+                codec: "rvl",
+                reason: "run of zeros past the end of the frame",
+            });
+        }
+        out[i..i + zeros].fill(0);
+        i += zeros;
+        let valid = reader.next_vle()? as usize;
+        if valid > n - i {
+            return Err(CodecError::Malformed {
+                codec: "rvl",
+                reason: "run of values past the end of the frame",
+            });
+        }
+        if zeros == 0 && valid == 0 && i < n {
+            return Err(CodecError::Malformed {
+                codec: "rvl",
+                reason: "empty run pair before the end of the frame",
+            });
+        }
+        for slot in &mut out[i..i + valid] {
+            let current = previous + unzigzag(reader.next_vle()?);
+            if !(1..=i32::from(u16::MAX)).contains(&current) {
+                return Err(CodecError::Malformed {
+                    codec: "rvl",
+                    reason: "value outside 1..=65535 in a run of valid pixels",
+                });
+            }
+            *slot = current as u16;
+            previous = current;
+        }
+        i += valid;
+    }
+    reader.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zigzag_round_trips_the_full_delta_range() {
+        for delta in [-65535, -2, -1, 0, 1, 2, 65535] {
+            assert_eq!(unzigzag(zigzag(delta)), delta);
+        }
+        assert_eq!(zigzag(0), 0);
+        assert_eq!(zigzag(-1), 1);
+        assert_eq!(zigzag(1), 2);
+    }
+
+    #[test]
+    fn known_small_stream() {
+        // zeros=1, valid=2, deltas +5 (zigzag 10 = 0b1010 → nibbles 0xA, 0x1), -1 (zigzag 1).
+        let mut out = Vec::new();
+        encode_into(&[0, 5, 4], &mut out);
+        // Nibbles: 1, 2, A, 1, 1 then three zero padding nibbles.
+        assert_eq!(out, 0x12A1_1000u32.to_le_bytes());
+        let mut back = [9u16; 3];
+        decode_into(&out, &mut back).unwrap();
+        assert_eq!(back, [0, 5, 4]);
+    }
+
+    #[test]
+    fn rejects_truncation_inflation_and_overlong_runs() {
+        let pixels: Vec<u16> = (0..1000).map(|i| (i % 7) * 300).collect();
+        let mut payload = Vec::new();
+        encode_into(&pixels, &mut payload);
+        let mut out = vec![0u16; pixels.len()];
+        assert!(matches!(
+            decode_into(&payload[..payload.len() - 4], &mut out),
+            Err(CodecError::Truncated { .. })
+        ));
+        let mut inflated = payload.clone();
+        inflated.extend_from_slice(&[0, 0, 0, 0]);
+        assert!(matches!(
+            decode_into(&inflated, &mut out),
+            Err(CodecError::Inflated { .. })
+        ));
+        // The same stream into a smaller frame: a run goes past the end.
+        let mut small = vec![0u16; 10];
+        assert!(decode_into(&payload, &mut small).is_err());
+        assert!(decode_into(&payload[..3], &mut out).is_err());
+    }
+
+    #[test]
+    fn worst_case_fits_the_bound() {
+        // Alternating zero / maximal jumps: every pixel opens runs and carries a large delta.
+        let pixels: Vec<u16> = (0..4096)
+            .map(|i| match i % 3 {
+                0 => 0,
+                1 => 65535,
+                _ => 1,
+            })
+            .collect();
+        let mut payload = Vec::new();
+        encode_into(&pixels, &mut payload);
+        assert!(payload.len() <= max_encoded_len(pixels.len()));
+    }
+}
