@@ -1,1 +1,30 @@
-//! The wire contract.
+//! The wire contract of Sightline.
+//!
+//! - `fbs/*.fbs` are the source of truth; `src/generated/` is what `flatc` 25.12.19 makes of
+//!   them (committed; `generate.sh --check` fails on drift).
+//! - [`messages`] holds the typed values every other crate uses. Decoding verifies the
+//!   buffer with bounded verifier options, then validates it (finite numbers, consistent
+//!   lengths, unit quaternions, known enum values) and returns a [`WireError`] that names
+//!   the message type and the field.
+//! - [`keys`] is the key-expression layout under a deployment prefix. No other crate writes
+//!   a key string by hand.
+//!
+//! This is the only crate that touches FlatBuffers.
+
+mod error;
+mod fb;
+
+pub mod golden;
+pub mod keys;
+pub mod messages;
+mod types;
+mod validate;
+
+pub use error::WireError;
+pub use keys::{KeyError, Keys};
+pub use messages::{
+    AnyMessage, BridgeMode, CameraInfo, CameraMount, DepthCodec, DepthFrame, IkOutcome,
+    JointCommand, JointState, Marker, MarkerDetections, MarkerFamily, MountKind, ObjectiveTerms,
+    Obstacle, PlannerStatus, ShapeKind, StageTimings, WireMessage, WorldState,
+};
+pub use types::{Header, Intrinsics};
