@@ -9,8 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod exit;
-
-use exit::CliError;
+mod wire;
 
 /// Sightline: keep a moving target in view of an arm-mounted camera, dodging obstacles.
 #[derive(Debug, Parser)]
@@ -22,25 +21,14 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Check wire buffers: decode a file holding one Sightline message and print it.
-    Wire(WireArgs),
-}
-
-#[derive(Debug, clap::Args)]
-struct WireArgs {
-    /// A file holding one FlatBuffers message (any Sightline type).
-    file: std::path::PathBuf,
+    /// Check wire buffers: verify and print files holding Sightline messages.
+    Wire(wire::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Wire(args) => wire(args),
+        Command::Wire(args) => wire::run(args),
     };
     exit::report(result)
-}
-
-fn wire(args: WireArgs) -> Result<(), CliError> {
-    let _ = args;
-    Err(CliError::usage(anyhow::anyhow!("not built yet")))
 }
