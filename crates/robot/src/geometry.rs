@@ -110,6 +110,40 @@ mod tests {
     }
 
     #[test]
+    fn segment_distance_is_never_above_a_dense_sampling_and_close_to_it() {
+        let mut seed = 17u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..30 {
+            let mut p = || Point3::new(next(), next(), next());
+            let (p1, p2, q1, q2) = (p(), p(), p(), p());
+            let (a, b) = closest_points_on_segments(&p1, &p2, &q1, &q2);
+            let exact = (a - b).norm();
+            let n = 300;
+            let mut sampled = f64::INFINITY;
+            for i in 0..=n {
+                let x = p1 + (p2 - p1) * (f64::from(i) / f64::from(n));
+                for j in 0..=n {
+                    let y = q1 + (q2 - q1) * (f64::from(j) / f64::from(n));
+                    sampled = sampled.min((x - y).norm());
+                }
+            }
+            assert!(
+                exact <= sampled + 1e-12,
+                "exact {exact} above sampled {sampled}"
+            );
+            assert!(
+                sampled - exact < 2.0 / f64::from(n),
+                "exact {exact}, sampled {sampled}"
+            );
+        }
+    }
+
+    #[test]
     fn capsule_distances_cover_parallel_crossing_and_point_cases() {
         let z = Capsule {
             a: Point3::new(0.0, 0.0, 0.0),
