@@ -1,0 +1,120 @@
+//! Detection and pose together: what the edge camera and the simulator call per frame.
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    CameraIntrinsics, Detector, DetectorConfig, FiducialError, GrayImage, PoseConfig,
+    TagDetection, TagPose, TargetLayout, TargetPose, estimate_tag_pose, estimate_target_pose,
+};
+
+/// Everything a [`TargetDetector`] is configured with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetDetectorConfig {
+    pub camera: CameraIntrinsics,
+    pub layout: TargetLayout,
+    #[serde(default)]
+    pub detector: DetectorConfig,
+    #[serde(default)]
+    pub pose: PoseConfig,
+}
+
+/// One tag found in a frame.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObservedTag {
+    pub detection: TagDetection,
+    /// The tag's own pose, when it belongs to the layout (its size is known there) and a
+    /// pose fits.
+    pub pose: Option<TagPose>,
+}
+
+/// What one frame showed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TargetObservation {
+    /// Every tag of the family found, on the target or not, sorted by id.
+    pub tags: Vec<ObservedTag>,
+    /// The target's fused pose, when at least one of its tags was found.
+    pub target: Option<TargetPose>,
+}
+
+/// Finds a target's tags in a frame and estimates the target's pose.
+#[derive(Debug)]
+pub struct TargetDetector {
+    config: TargetDetectorConfig,
+    detector: Detector,
+}
+
+impl TargetDetector {
+    pub fn new(config: TargetDetectorConfig) -> Result<Self, FiducialError> {
+        config.camera.validate()?;
+        config.layout.validate()?;
+        config.pose.validate()?;
+        if config.detector.family != config.layout.family {
+            return Err(FiducialError::BadLayout {
+                reason: format!(
+                    "layout family {} differs from the detector's {}",
+                    config.layout.family, config.detector.family
+                ),
+            });
+        }
+        let detector = Detector::new(config.detector.clone())?;
+        Ok(Self { config, detector })
+    }
+
+    pub fn config(&self) -> &TargetDetectorConfig {
+        &self.config
+    }
+
+    /// Detects the tags, estimates each layout tag's pose and the fused target pose.
+    /// `prior_camera_from_target` (e.g. the planner's prediction) breaks planar ties.
+    pub fn detect(
+        &mut self,
+        image: &GrayImage,
+        prior_camera_from_target: Option<&Isometry3<f64>>,
+    ) -> Result<TargetObservation, FiducialError> {
+        let camera = &self.config.camera;
+        if image.width() != camera.width_px || image.height() != camera.height_px {
+            return Err(FiducialError::ImageSizeMismatch {
+                width: image.width(),
+                height: image.height(),
+                camera_width: camera.width_px,
+                camera_height: camera.height_px,
+            });
+        }
+        let detections = self.detector.detect(image)?;
+        let layout = &self.config.layout;
+        let mut tags = Vec::with_capacity(detections.len());
+        for detection in &detections {
+            let pose = match layout.placement(detection.id) {
+                Some(placement) => {
+                    let prior = match prior_camera_from_target {
+                        Some(p) => Some(p * placement.target_from_tag()?),
+                        None => None,
+                    };
+                    estimate_tag_pose(
+                        camera,
+                        &detection.corners_px,
+                        placement.size_m,
+                        prior.as_ref(),
+                        &self.config.pose,
+                    )
+                    .ok()
+                }
+                None => None,
+            };
+            tags.push(ObservedTag {
+                detection: detection.clone(),
+                pose,
+            });
+        }
+        let target = estimate_target_pose(
+            camera,
+            layout,
+            &detections,
+            prior_camera_from_target,
+            &self.config.pose,
+        )?;
+        Ok(TargetObservation { tags, target })
+    }
+}
