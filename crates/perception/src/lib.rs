@@ -8,6 +8,8 @@
 //! - [`sdf`]: the signed distance field over the map's occupied cells, implementing
 //!   [`sightline_robot::DistanceField`], and the view-cone clearance the planner's F_occl
 //!   needs.
+//! - [`synthetic`]: a synthetic room with moving obstacles and a depth renderer, for tests,
+//!   benchmarks and fixtures.
 //! - [`history`]: a short joint-state history with interpolation at a frame's stamp.
 //!
 //! World frame z up, metres; `world_from_camera * point_in_camera`.
@@ -17,6 +19,7 @@ pub mod codec;
 pub mod history;
 pub mod map;
 pub mod sdf;
+pub mod synthetic;
 
 pub use camera::{DepthImage, PinholeIntrinsics, RangeLimits, back_project};
 pub use codec::{CodecError, DepthCodec, DepthDecoder, DepthEncoder, decode, encode};

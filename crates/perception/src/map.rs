@@ -25,21 +25,33 @@
 //! occupied when its log-odds is above [`MapConfig::occupied_above`], free when it was
 //! observed and is not; unknown stays [`Occupancy::Unknown`], never free.
 //!
-//! # Fusion of one frame (the SuperRay / Voxblox "fast" idea)
+//! # Fusion of one frame
 //!
-//! 1. Every pixel is back-projected and placed in the world with the frame's
-//!    `world_from_camera`. Points on the robot's capsules (plus a margin) or inside the
-//!    target's exclusion sphere add no hit, but still clear the space in front of them.
-//!    Invalid (zero) and beyond-range pixels clear up to the range limit and add no hit.
-//!    Readings nearer than the minimum range are skipped.
-//! 2. Endpoints are bundled per voxel: one ray per distinct endpoint voxel per frame
-//!    (a per-block bitset stamped with the frame number dedupes them with no hashing).
-//! 3. Each ray is walked voxel by voxel (Amanatides–Woo) from its endpoint back towards the
-//!    camera, applying a miss to each voxel, and stops at the first voxel that an earlier
-//!    ray of this frame already cleared: rays converge on the camera, so the walk near the
-//!    camera is shared. A voxel that holds an endpoint of this frame never gets a miss from
-//!    this frame.
-//! 4. Endpoint voxels get a hit.
+//! 1. **Hits, from points.** Every pixel is back-projected and placed in the world with the
+//!    frame's `world_from_camera`. Points on the robot's capsules (plus a margin) or inside
+//!    the target's exclusion sphere are dropped. The rest are bundled per voxel: one hit
+//!    per distinct voxel per frame, found with a per-block bitset stamped with the frame
+//!    number (no hashing), and cheap repeats skipped by comparing with the previous
+//!    pixel's and the pixel above's voxel.
+//! 2. **Misses, by projecting voxels into the image.** Clearing along every ray is the
+//!    same as asking, for every voxel in the view, whether the ray through it ended behind
+//!    it. So each voxel of the view's bounding box is projected to its pixel (camera
+//!    coordinates stepped incrementally, in `f32`), and if the voxel's far corner lies in
+//!    front of that pixel's depth it gets a miss, unless it holds a hit of this frame.
+//!    Invalid (zero) and beyond-range pixels clear up to the range limit; readings nearer
+//!    than the minimum range clear nothing; robot and target pixels clear up to the robot
+//!    or target.
+//!
+//! Why projection and not ray walking: SuperRay and Voxblox's fast integrator bundle rays
+//! per endpoint voxel and stop a ray at the first voxel another ray of the frame already
+//! cleared. That stop leaves holes: two rays that merge near their endpoints part again
+//! nearer the camera, and the voxels only the stopped ray would have crossed get no miss
+//! this frame, so how long a cell an obstacle left stays occupied has no bound. Projection
+//! visits every voxel of the view once, each in a few multiply-adds with no branching on
+//! neighbours, which is both exact (each voxel seen in front of a surface gets exactly one
+//! miss per frame, hence [`OccupancyMap::misses_to_free`] is a hard bound) and, at 5 cm,
+//! cheaper than walking the rays. The ray is sampled at the voxel's centre only, so a
+//! voxel whose far corner is within a voxel diagonal of a surface is not cleared by it.
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -195,19 +207,18 @@ pub struct IntegrationStats {
     pub points_excluded: usize,
     /// Distinct voxels that got a hit.
     pub hit_voxels: usize,
-    /// Distinct rays cast (one per endpoint voxel, hits and clear-only rays together).
-    pub rays: usize,
-    /// Voxel visits while clearing (after early stops).
-    pub voxels_walked: usize,
+    /// Voxels of the view's bounding box in front of the camera that were projected.
+    pub voxels_checked: usize,
+    /// Voxels that got a miss.
+    pub voxels_cleared: usize,
 }
 
 struct Block {
     log_odds: [i16; BLOCK_VOXELS],
     /// The frame whose scratch bits below are valid.
     stamp: u32,
+    /// Voxels that hold a point of the frame `stamp`.
     hit: [u64; 8],
-    cleared: [u64; 8],
-    ray_end: [u64; 8],
 }
 
 impl Block {
@@ -216,8 +227,6 @@ impl Block {
             log_odds: [UNKNOWN; BLOCK_VOXELS],
             stamp: 0,
             hit: [0; 8],
-            cleared: [0; 8],
-            ray_end: [0; 8],
         })
     }
 }
@@ -259,6 +268,25 @@ impl Storage {
         (pool != NO_BLOCK).then(|| (&*self.blocks[pool as usize], v))
     }
 
+    /// The pool slot of block `(bx, by, bz)`, allocated if need be, its scratch valid for
+    /// `stamp`.
+    fn block_slot_for_frame(&mut self, bx: u32, by: u32, bz: u32, stamp: u32) -> usize {
+        let b = (bx + self.block_dims[0] * (by + self.block_dims[1] * bz)) as usize;
+        let mut pool = self.index[b];
+        if pool == NO_BLOCK {
+            pool = self.blocks.len() as u32;
+            self.index[b] = pool;
+            self.blocks.push(Block::new());
+            self.block_coords.push([bx, by, bz]);
+        }
+        let block = &mut *self.blocks[pool as usize];
+        if block.stamp != stamp {
+            block.stamp = stamp;
+            block.hit = [0; 8];
+        }
+        pool as usize
+    }
+
     /// The block holding the voxel, allocated if need be, its scratch valid for `stamp`.
     #[inline(always)]
     fn get_for_frame(&mut self, x: u32, y: u32, z: u32, stamp: u32) -> (&mut Block, usize) {
@@ -274,8 +302,6 @@ impl Storage {
         if block.stamp != stamp {
             block.stamp = stamp;
             block.hit = [0; 8];
-            block.cleared = [0; 8];
-            block.ray_end = [0; 8];
         }
         (block, v)
     }
@@ -290,13 +316,15 @@ struct ExclusionTest {
 }
 
 impl ExclusionTest {
-    fn new(exclusion: &Exclusion<'_>) -> Self {
+    /// The test in grid units: world point p ↦ (p − origin) · inv_resolution.
+    fn new(exclusion: &Exclusion<'_>, origin_m: &Vector3<f64>, inv_resolution: f64) -> Self {
+        let to_grid = |p: &Point3<f64>| (p.coords - origin_m) * inv_resolution;
         let mut aabb_min = Vector3::repeat(f64::INFINITY);
         let mut aabb_max = Vector3::repeat(f64::NEG_INFINITY);
         let mut capsules = Vec::with_capacity(exclusion.robot_capsules_in_world.len());
         for capsule in exclusion.robot_capsules_in_world {
-            let grow = capsule.radius_m + exclusion.robot_margin_m.max(0.0);
-            let (a, b) = (capsule.a.coords, capsule.b.coords);
+            let grow = (capsule.radius_m + exclusion.robot_margin_m.max(0.0)) * inv_resolution;
+            let (a, b) = (to_grid(&capsule.a), to_grid(&capsule.b));
             if !(a.iter().chain(b.iter()).all(|v| v.is_finite()) && grow.is_finite()) {
                 continue;
             }
@@ -312,7 +340,10 @@ impl ExclusionTest {
             .filter(|s| {
                 s.radius_m.is_finite() && s.center_in_world.coords.iter().all(|v| v.is_finite())
             })
-            .map(|s| (s.center_in_world.coords, s.radius_m * s.radius_m));
+            .map(|s| {
+                let r = s.radius_m * inv_resolution;
+                (to_grid(&s.center_in_world), r * r)
+            });
         Self {
             aabb_min,
             aabb_max,
@@ -349,8 +380,11 @@ impl ExclusionTest {
 #[derive(Default)]
 struct Scratch {
     hits: Vec<[u16; 3]>,
-    clear_ends: Vec<[u16; 3]>,
+    /// Per pixel, the depth (m) in front of which pass 2 clears; 0 for none.
+    clear_depth: Vec<f32>,
     column_factor: Vec<f64>,
+    /// Per column, the hit voxel of the pixel above.
+    above: Vec<[u16; 3]>,
 }
 
 /// The occupancy map over the workspace box. See the module documentation.
@@ -550,15 +584,39 @@ impl OccupancyMap {
         self.storage.blocks.len()
     }
 
-    /// Heap and inline bytes the map holds now: blocks, index and scratch.
+    /// Bytes one allocated block costs (voxels, frame scratch bits, pool entry).
+    pub const fn bytes_per_block() -> usize {
+        std::mem::size_of::<Block>() + std::mem::size_of::<Box<Block>>() + 12
+    }
+
+    /// Bytes the map's data holds now: the block index and the allocated blocks. This is
+    /// what grows with the observed space.
     pub fn memory_bytes(&self) -> usize {
-        std::mem::size_of::<Self>()
-            + self.storage.index.capacity() * 4
-            + self.storage.blocks.capacity() * std::mem::size_of::<Box<Block>>()
-            + self.storage.blocks.len() * std::mem::size_of::<Block>()
-            + self.storage.block_coords.capacity() * 12
-            + (self.scratch.hits.capacity() + self.scratch.clear_ends.capacity()) * 6
+        self.storage.index.capacity() * 4 + self.storage.blocks.len() * Self::bytes_per_block()
+    }
+
+    /// Bytes of per-frame scratch kept between frames (sized by the camera, not the map).
+    pub fn scratch_bytes(&self) -> usize {
+        self.scratch.hits.capacity() * 6
+            + self.scratch.clear_depth.capacity() * 4
             + self.scratch.column_factor.capacity() * 8
+            + self.scratch.above.capacity() * 6
+    }
+
+    /// Applies one hit (`occupied`) or one miss to the voxel `key`, as a ray would. For
+    /// ground-truth maps and tests; does nothing outside the grid.
+    pub fn apply_observation(&mut self, key: VoxelKey, occupied: bool) {
+        if !self.in_grid(key) {
+            return;
+        }
+        let (block, vi) = self.storage.get_for_frame(key.x, key.y, key.z, self.stamp);
+        let value = &mut block.log_odds[vi];
+        let base = if *value == UNKNOWN { 0 } else { *value };
+        *value = if occupied {
+            base.saturating_add(self.hit).min(self.max)
+        } else {
+            base.saturating_add(self.miss).max(self.min)
+        };
     }
 
     /// Forgets everything (keeps the allocation of the index).
@@ -569,8 +627,7 @@ impl OccupancyMap {
     }
 
     /// Fuses each frame in turn, with the same exclusion (robot and target at the frames'
-    /// common stamp). Clearing is per frame: each frame's rays stop only at voxels that
-    /// the same frame already cleared.
+    /// common stamp). Each frame gives each voxel at most one hit or one miss.
     pub fn integrate(
         &mut self,
         frames: &[CameraFrame<'_>],
@@ -582,8 +639,8 @@ impl OccupancyMap {
             total.points += stats.points;
             total.points_excluded += stats.points_excluded;
             total.hit_voxels += stats.hit_voxels;
-            total.rays += stats.rays;
-            total.voxels_walked += stats.voxels_walked;
+            total.voxels_checked += stats.voxels_checked;
+            total.voxels_cleared += stats.voxels_cleared;
         }
         Ok(total)
     }
@@ -604,135 +661,10 @@ impl OccupancyMap {
         }
         self.stamp = self.stamp.wrapping_add(1).max(1);
         let mut stats = IntegrationStats::default();
-        let exclusion = ExclusionTest::new(exclusion);
-
-        // Work in grid units: world point p ↦ (p − origin) / resolution.
-        let inv_r = self.inv_resolution;
-        let rotation = pose.rotation.to_rotation_matrix().into_inner() * inv_r;
-        let origin_g = (pose.translation.vector - self.origin_m) * inv_r;
-        let (col_x, col_y, col_z) = (
-            rotation.column(0).into_owned(),
-            rotation.column(1).into_owned(),
-            rotation.column(2).into_owned(),
-        );
-        let k = frame.intrinsics;
-        let (width, height) = (k.width as usize, k.height as usize);
-        self.scratch.column_factor.clear();
-        self.scratch
-            .column_factor
-            .extend((0..width).map(|u| (u as f64 - k.cx) / k.fx));
-        self.scratch.hits.clear();
-        self.scratch.clear_ends.clear();
-
-        let scale = frame.depth.depth_scale_m_per_unit();
-        let (min_z, max_z) = (frame.range.min_m, frame.range.max_m);
-        let dims = self.storage.dims;
-        let dims_f = [f64::from(dims[0]), f64::from(dims[1]), f64::from(dims[2])];
-        let inside = |g: &Vector3<f64>| {
-            g.x >= 0.0
-                && g.y >= 0.0
-                && g.z >= 0.0
-                && g.x < dims_f[0]
-                && g.y < dims_f[1]
-                && g.z < dims_f[2]
-        };
-        let stamp = self.stamp;
-        let pixels = frame.depth.pixels();
-        let clear_invalid = self.config.clear_invalid_pixels;
-        let origin_m = self.origin_m;
-        let r_m = self.config.resolution_m;
-
-        // The voxel of the previous pixel's endpoint, to skip repeats cheaply.
-        let mut last_hit = [u16::MAX; 3];
-        let mut last_clear = [u16::MAX; 3];
-        for v in 0..height {
-            let row_factor = (v as f64 - k.cy) / k.fy;
-            let row_dir = col_y * row_factor + col_z;
-            let row = &pixels[v * width..(v + 1) * width];
-            for (u, &raw) in row.iter().enumerate() {
-                let dir = row_dir + col_x * self.scratch.column_factor[u];
-                let z = f64::from(raw) * scale;
-                let clear_to = if raw == 0 {
-                    if !clear_invalid {
-                        continue;
-                    }
-                    max_z
-                } else if z < min_z {
-                    continue;
-                } else if z > max_z {
-                    stats.points += 1;
-                    max_z
-                } else {
-                    stats.points += 1;
-                    let g = origin_g + dir * z;
-                    let world = g * r_m + origin_m;
-                    if exclusion.excludes(&world) {
-                        stats.points_excluded += 1;
-                        z
-                    } else if inside(&g) {
-                        let key = [g.x as u16, g.y as u16, g.z as u16];
-                        if key != last_hit {
-                            last_hit = key;
-                            let (block, vi) = self.storage.get_for_frame(
-                                u32::from(key[0]),
-                                u32::from(key[1]),
-                                u32::from(key[2]),
-                                stamp,
-                            );
-                            if !test_and_set(&mut block.hit, vi) {
-                                self.scratch.hits.push(key);
-                            }
-                        }
-                        continue;
-                    } else {
-                        z
-                    }
-                };
-                // A clear-only ray from the camera to depth `clear_to`, clipped to the box.
-                let end = origin_g + dir * clear_to;
-                let Some(key) = clip_end(&origin_g, &end, dims_f) else {
-                    continue;
-                };
-                if key != last_clear {
-                    last_clear = key;
-                    let (block, vi) = self.storage.get_for_frame(
-                        u32::from(key[0]),
-                        u32::from(key[1]),
-                        u32::from(key[2]),
-                        stamp,
-                    );
-                    if !test_and_set(&mut block.ray_end, vi) {
-                        self.scratch.clear_ends.push(key);
-                    }
-                }
-            }
-        }
-
+        self.mark_hits(frame, exclusion, &mut stats);
+        self.carve_free_space(frame, &mut stats);
         stats.hit_voxels = self.scratch.hits.len();
-        stats.rays = self.scratch.hits.len() + self.scratch.clear_ends.len();
-        let origin = [origin_g.x, origin_g.y, origin_g.z];
-        let miss = self.miss;
-        let min = self.min;
-        let mut walked = 0usize;
-        for (list, skip_first) in [
-            (&self.scratch.hits, true),
-            (&self.scratch.clear_ends, false),
-        ] {
-            for &start in list.iter() {
-                walked += walk_and_clear(
-                    &mut self.storage,
-                    start,
-                    origin,
-                    skip_first,
-                    stamp,
-                    miss,
-                    min,
-                );
-            }
-        }
-        stats.voxels_walked = walked;
-
-        let (hit, max) = (self.hit, self.max);
+        let (hit, max, stamp) = (self.hit, self.max, self.stamp);
         for &key in &self.scratch.hits {
             let (block, vi) = self.storage.get_for_frame(
                 u32::from(key[0]),
@@ -746,107 +678,224 @@ impl OccupancyMap {
         }
         Ok(stats)
     }
-}
 
-/// The voxel where the segment from `origin` to `end` (grid units) last lies in the grid,
-/// or `None` if the segment misses the grid.
-fn clip_end(origin: &Vector3<f64>, end: &Vector3<f64>, dims: [f64; 3]) -> Option<[u16; 3]> {
-    let d = end - origin;
-    let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    for axis in 0..3 {
-        let (o, dv, hi) = (origin[axis], d[axis], dims[axis]);
-        if dv.abs() < 1e-12 {
-            if o < 0.0 || o >= hi {
-                return None;
-            }
-            continue;
-        }
-        let (mut ta, mut tb) = ((0.0 - o) / dv, (hi - o) / dv);
-        if ta > tb {
-            std::mem::swap(&mut ta, &mut tb);
-        }
-        t0 = t0.max(ta);
-        t1 = t1.min(tb);
-        if t0 > t1 {
-            return None;
-        }
-    }
-    let p = origin + d * t1;
-    let key = |v: f64, hi: f64| v.clamp(0.0, hi - 1.0) as u16;
-    Some([key(p.x, dims[0]), key(p.y, dims[1]), key(p.z, dims[2])])
-}
+    /// Pass 1: back-projects every pixel, drops robot and target points, and collects the
+    /// distinct voxels that hold a point (marking them in the blocks' hit bits). Also
+    /// writes, per pixel, the depth up to which pass 2 may clear.
+    fn mark_hits(
+        &mut self,
+        frame: &CameraFrame<'_>,
+        exclusion: &Exclusion<'_>,
+        stats: &mut IntegrationStats,
+    ) {
+        let pose = &frame.world_from_camera;
+        // Work in grid units: world point p ↦ (p − origin) / resolution.
+        let inv_r = self.inv_resolution;
+        let rotation = pose.rotation.to_rotation_matrix().into_inner() * inv_r;
+        let origin_g = (pose.translation.vector - self.origin_m) * inv_r;
+        let (col_x, col_y, col_z) = (
+            rotation.column(0).into_owned(),
+            rotation.column(1).into_owned(),
+            rotation.column(2).into_owned(),
+        );
+        let k = frame.intrinsics;
+        let (width, height) = (k.width as usize, k.height as usize);
+        let scratch = &mut self.scratch;
+        scratch.column_factor.clear();
+        scratch
+            .column_factor
+            .extend((0..width).map(|u| (u as f64 - k.cx) / k.fx));
+        scratch.above.clear();
+        scratch.above.resize(width, [u16::MAX; 3]);
+        scratch.hits.clear();
+        scratch.clear_depth.clear();
+        scratch.clear_depth.resize(width * height, 0.0);
 
-/// Walks from the centre of voxel `start` towards `origin` (grid units), applying a miss to
-/// each voxel, and stops at the first voxel already cleared this frame, at the origin's
-/// voxel, or at the grid's edge. Voxels holding a hit of this frame get no miss. Returns
-/// the number of voxels visited.
-fn walk_and_clear(
-    storage: &mut Storage,
-    start: [u16; 3],
-    origin: [f64; 3],
-    skip_first: bool,
-    stamp: u32,
-    miss: i16,
-    min: i16,
-) -> usize {
-    let mut cell = [
-        i32::from(start[0]),
-        i32::from(start[1]),
-        i32::from(start[2]),
-    ];
-    let dims = [
-        storage.dims[0] as i32,
-        storage.dims[1] as i32,
-        storage.dims[2] as i32,
-    ];
-    let mut step = [0i32; 3];
-    let mut t_max = [f64::INFINITY; 3];
-    let mut t_delta = [f64::INFINITY; 3];
-    for axis in 0..3 {
-        let p0 = f64::from(cell[axis]) + 0.5;
-        let d = origin[axis] - p0;
-        if d > 0.0 {
-            step[axis] = 1;
-            t_delta[axis] = 1.0 / d;
-            t_max[axis] = 0.5 * t_delta[axis];
-        } else if d < 0.0 {
-            step[axis] = -1;
-            t_delta[axis] = -1.0 / d;
-            t_max[axis] = 0.5 * t_delta[axis];
-        }
-    }
-    let mut visited = 0usize;
-    let mut first = true;
-    loop {
-        let (block, vi) =
-            storage.get_for_frame(cell[0] as u32, cell[1] as u32, cell[2] as u32, stamp);
-        if test_and_set(&mut block.cleared, vi) {
-            break;
-        }
-        visited += 1;
-        if !(first && skip_first) && !test(&block.hit, vi) {
-            let value = &mut block.log_odds[vi];
-            let base = if *value == UNKNOWN { 0 } else { *value };
-            *value = base.saturating_add(miss).max(min);
-        }
-        first = false;
-        let axis = if t_max[0] < t_max[1] {
-            if t_max[0] < t_max[2] { 0 } else { 2 }
-        } else if t_max[1] < t_max[2] {
-            1
+        let scale = frame.depth.depth_scale_m_per_unit();
+        let (min_z, max_z) = (frame.range.min_m, frame.range.max_m);
+        let invalid_clear = if self.config.clear_invalid_pixels {
+            max_z as f32
         } else {
-            2
+            0.0
         };
-        if t_max[axis] > 1.0 {
-            break;
+        let dims = self.storage.dims;
+        let dims_f = [f64::from(dims[0]), f64::from(dims[1]), f64::from(dims[2])];
+        let stamp = self.stamp;
+        let pixels = frame.depth.pixels();
+        let exclusion = ExclusionTest::new(exclusion, &self.origin_m, inv_r);
+        let mut last_hit = [u16::MAX; 3];
+        for v in 0..height {
+            let row_dir = col_y * ((v as f64 - k.cy) / k.fy) + col_z;
+            let row = &pixels[v * width..(v + 1) * width];
+            let clear_row = &mut scratch.clear_depth[v * width..(v + 1) * width];
+            for (u, (&raw, clear)) in row.iter().zip(clear_row.iter_mut()).enumerate() {
+                if raw == 0 {
+                    *clear = invalid_clear;
+                    continue;
+                }
+                let z = f64::from(raw) * scale;
+                if z < min_z {
+                    continue;
+                }
+                stats.points += 1;
+                if z > max_z {
+                    *clear = max_z as f32;
+                    continue;
+                }
+                *clear = z as f32;
+                let g = origin_g + (row_dir + col_x * scratch.column_factor[u]) * z;
+                if !(g.x >= 0.0
+                    && g.y >= 0.0
+                    && g.z >= 0.0
+                    && g.x < dims_f[0]
+                    && g.y < dims_f[1]
+                    && g.z < dims_f[2])
+                {
+                    continue;
+                }
+                if exclusion.excludes(&g) {
+                    stats.points_excluded += 1;
+                    continue;
+                }
+                let key = [g.x as u16, g.y as u16, g.z as u16];
+                // Same voxel as the previous pixel or the pixel above: nothing new.
+                if key == last_hit || scratch.above[u] == key {
+                    continue;
+                }
+                last_hit = key;
+                scratch.above[u] = key;
+                let (block, vi) = self.storage.get_for_frame(
+                    u32::from(key[0]),
+                    u32::from(key[1]),
+                    u32::from(key[2]),
+                    stamp,
+                );
+                if !test_and_set(&mut block.hit, vi) {
+                    scratch.hits.push(key);
+                }
+            }
         }
-        cell[axis] += step[axis];
-        if cell[axis] < 0 || cell[axis] >= dims[axis] {
-            break;
-        }
-        t_max[axis] += t_delta[axis];
     }
-    visited
+
+    /// Pass 2: every voxel of the grid inside the camera's view is projected into the
+    /// image; if its far corner lies in front of the depth measured at its centre's pixel,
+    /// the ray through it saw free space and it gets a miss (unless it holds a hit of
+    /// this frame).
+    fn carve_free_space(&mut self, frame: &CameraFrame<'_>, stats: &mut IntegrationStats) {
+        let k = frame.intrinsics;
+        let (width, height) = (k.width as usize, k.height as usize);
+        let r = self.config.resolution_m;
+        let max_z = frame.range.max_m;
+        // The view's bounding box in voxels: the camera and its image corners at max range.
+        let pose = &frame.world_from_camera;
+        let mut lo = pose.translation.vector;
+        let mut hi = lo;
+        for (u, v) in [
+            (0.0, 0.0),
+            (width as f64, 0.0),
+            (0.0, height as f64),
+            (width as f64, height as f64),
+        ] {
+            let corner = pose * Point3::from(k.ray_in_camera(u - 0.5, v - 0.5) * max_z);
+            lo = lo.inf(&corner.coords);
+            hi = hi.sup(&corner.coords);
+        }
+        let dims = self.storage.dims;
+        let to_cell = |v: f64, axis: usize, round_up: bool| -> u32 {
+            let g = (v - self.origin_m[axis]) * self.inv_resolution;
+            let g = if round_up { g.ceil() } else { g.floor() };
+            g.clamp(0.0, f64::from(dims[axis])) as u32
+        };
+        let lo_cell = [
+            to_cell(lo.x, 0, false),
+            to_cell(lo.y, 1, false),
+            to_cell(lo.z, 2, false),
+        ];
+        let hi_cell = [
+            to_cell(hi.x, 0, true),
+            to_cell(hi.y, 1, true),
+            to_cell(hi.z, 2, true),
+        ];
+        if (0..3).any(|a| lo_cell[a] >= hi_cell[a]) {
+            return;
+        }
+
+        // Camera-frame coordinates of voxel centres, stepped incrementally (f32 is plenty:
+        // the workspace is metres wide and the test has a margin of most of a voxel).
+        let camera_from_world = pose.inverse();
+        let step = camera_from_world.rotation.to_rotation_matrix().into_inner() * r;
+        let sx = step.column(0).map(|v| v as f32);
+        let far_corner = (r * 3f64.sqrt() / 2.0) as f32;
+        let (fx, fy) = (k.fx as f32, k.fy as f32);
+        // Nearest pixel: index = floor(coordinate + 0.5).
+        let (cx, cy) = (k.cx as f32 + 0.5, k.cy as f32 + 0.5);
+        let (w_f, h_f) = (width as f32, height as f32);
+        let clear_depth = &self.scratch.clear_depth;
+        let (miss, min, stamp) = (self.miss, self.min, self.stamp);
+        let mut checked = 0usize;
+        let mut cleared = 0usize;
+        let block_lo = [lo_cell[0] >> 3, lo_cell[1] >> 3, lo_cell[2] >> 3];
+        let block_hi = [
+            (hi_cell[0] - 1) >> 3,
+            (hi_cell[1] - 1) >> 3,
+            (hi_cell[2] - 1) >> 3,
+        ];
+        for bz in block_lo[2]..=block_hi[2] {
+            for by in block_lo[1]..=block_hi[1] {
+                for bx in block_lo[0]..=block_hi[0] {
+                    let x_range = (bx * 8).max(lo_cell[0])..(bx * 8 + 8).min(hi_cell[0]);
+                    let y_range = (by * 8).max(lo_cell[1])..(by * 8 + 8).min(hi_cell[1]);
+                    let z_range = (bz * 8).max(lo_cell[2])..(bz * 8 + 8).min(hi_cell[2]);
+                    let mut block_slot: Option<usize> = None;
+                    for z in z_range.clone() {
+                        for y in y_range.clone() {
+                            let x0 = x_range.start;
+                            let center = self.origin_m
+                                + Vector3::new(
+                                    (f64::from(x0) + 0.5) * r,
+                                    (f64::from(y) + 0.5) * r,
+                                    (f64::from(z) + 0.5) * r,
+                                );
+                            let c = camera_from_world * Point3::from(center);
+                            let mut p = Vector3::new(c.x as f32, c.y as f32, c.z as f32);
+                            for x in x_range.clone() {
+                                let here = p;
+                                p += sx;
+                                if here.z <= 0.0 {
+                                    continue;
+                                }
+                                checked += 1;
+                                let inv_z = 1.0 / here.z;
+                                let u = fx * here.x * inv_z + cx;
+                                let v = fy * here.y * inv_z + cy;
+                                if !(u >= 0.0 && v >= 0.0 && u < w_f && v < h_f) {
+                                    continue;
+                                }
+                                let depth = clear_depth[v as usize * width + u as usize];
+                                if here.z + far_corner >= depth {
+                                    continue;
+                                }
+                                let slot = *block_slot.get_or_insert_with(|| {
+                                    self.storage.block_slot_for_frame(bx, by, bz, stamp)
+                                });
+                                let block = &mut *self.storage.blocks[slot];
+                                let vi = ((x & 7) | ((y & 7) << 3) | ((z & 7) << 6)) as usize;
+                                if test(&block.hit, vi) {
+                                    continue;
+                                }
+                                let value = &mut block.log_odds[vi];
+                                let base = if *value == UNKNOWN { 0 } else { *value };
+                                *value = base.saturating_add(miss).max(min);
+                                cleared += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        stats.voxels_checked += checked;
+        stats.voxels_cleared += cleared;
+    }
 }
 
 #[cfg(test)]
@@ -885,25 +934,6 @@ mod tests {
         assert_eq!(
             map.occupancy_at(&Point3::new(9.0, 0.0, 1.0)),
             Occupancy::Unknown
-        );
-    }
-
-    #[test]
-    fn clip_end_finds_the_last_voxel_in_the_grid() {
-        let dims = [10.0, 10.0, 10.0];
-        let o = Vector3::new(5.5, 5.5, 5.5);
-        assert_eq!(
-            clip_end(&o, &Vector3::new(25.0, 5.5, 5.5), dims),
-            Some([9, 5, 5])
-        );
-        assert_eq!(
-            clip_end(&o, &Vector3::new(7.5, 5.5, 5.5), dims),
-            Some([7, 5, 5])
-        );
-        let outside = Vector3::new(-5.0, -5.0, 20.0);
-        assert_eq!(
-            clip_end(&outside, &Vector3::new(-5.0, -1.0, 30.0), dims),
-            None
         );
     }
 }
