@@ -92,8 +92,8 @@ pub struct SignedDistanceField {
     inv_resolution: f64,
     /// World position of cell (0, 0, 0)'s centre.
     first_center_m: Vector3<f64>,
-    box_min_m: Vector3<f64>,
-    box_max_m: Vector3<f64>,
+    /// World position of the last cell's centre.
+    last_center_m: Vector3<f64>,
     dims: [usize; 3],
     distance_m: Vec<f32>,
     occupied: Vec<u8>,
@@ -158,8 +158,7 @@ impl SignedDistanceField {
             resolution_m: r,
             inv_resolution: 1.0 / r,
             first_center_m: box_min_m + Vector3::repeat(r / 2.0),
-            box_min_m,
-            box_max_m,
+            last_center_m: box_max_m - Vector3::repeat(r / 2.0),
             dims,
             distance_m: vec![config.max_distance_m as f32; cells],
             occupied: vec![0; cells],
@@ -413,8 +412,8 @@ impl SignedDistanceField {
         }
         let g = (p.coords - self.first_center_m) * self.inv_resolution;
         let (mut value, mut gradient) = self.interpolate([g.x, g.y, g.z]);
-        // Outside the box: the distance to the box combines with the field at the box.
-        let clamped = p.coords.sup(&self.box_min_m).inf(&self.box_max_m);
+        // Outside the cell centres' box: the distance to it combines with the field there.
+        let clamped = p.coords.sup(&self.first_center_m).inf(&self.last_center_m);
         let outward = p.coords - clamped;
         let out = outward.norm();
         if out > 0.0 {
