@@ -128,13 +128,19 @@ mod tests {
     fn scene_is_the_minimum_of_its_shapes_and_clamps_at_range() {
         let scene = Scene {
             shapes: vec![
-                Shape::Sphere(Sphere { center: Point3::new(1.0, 0.0, 0.0), radius_m: 0.5 }),
+                Shape::Sphere(Sphere {
+                    center: Point3::new(1.0, 0.0, 0.0),
+                    radius_m: 0.5,
+                }),
                 Shape::Capsule(CapsuleObstacle(Capsule {
                     a: Point3::new(0.0, 2.0, 0.0),
                     b: Point3::new(0.0, 2.0, 1.0),
                     radius_m: 0.2,
                 })),
-                Shape::HalfSpace(HalfSpace { point: Point3::new(0.0, 0.0, -1.0), normal: Vector3::z() }),
+                Shape::HalfSpace(HalfSpace {
+                    point: Point3::new(0.0, 0.0, -1.0),
+                    normal: Vector3::z(),
+                }),
             ],
             max_range_m: 0.45,
         };

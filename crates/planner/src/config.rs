@@ -5,8 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::rescale::Cubic;
 use crate::OptimizerError;
+use crate::rescale::Cubic;
 
 /// Everything the pose optimiser reads.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -254,14 +254,22 @@ impl OptimizerConfig {
 
     /// Checks every value: finite, bounds bracketing zero, positive sizes.
     pub fn validate(&self) -> Result<(), OptimizerError> {
-        let invalid = |field: &'static str, reason: String| Err(OptimizerError::InvalidConfig { field, reason });
+        let invalid = |field: &'static str, reason: String| {
+            Err(OptimizerError::InvalidConfig { field, reason })
+        };
         for k in 0..6 {
             let (l, u) = (self.lower[k], self.upper[k]);
             if !(l.is_finite() && u.is_finite() && l <= 0.0 && 0.0 <= u && l < u) {
-                return invalid("lower/upper", format!("component {k}: need finite l <= 0 <= u, l < u; got l = {l}, u = {u}"));
+                return invalid(
+                    "lower/upper",
+                    format!("component {k}: need finite l <= 0 <= u, l < u; got l = {l}, u = {u}"),
+                );
             }
             if k >= 3 && (l < -1.0 || u > 1.0) {
-                return invalid("lower/upper", format!("rotation component {k} beyond ±1 rad per step: l = {l}, u = {u}"));
+                return invalid(
+                    "lower/upper",
+                    format!("rotation component {k} beyond ±1 rad per step: l = {l}, u = {u}"),
+                );
             }
         }
         let weights = [
@@ -278,8 +286,14 @@ impl OptimizerConfig {
         }
         let finite = [
             ("track.desired_distance_m", self.track.desired_distance_m),
-            ("occlusion.deactivation_distance_m", self.occlusion.deactivation_distance_m),
-            ("collision.deactivation_distance_m", self.collision.deactivation_distance_m),
+            (
+                "occlusion.deactivation_distance_m",
+                self.occlusion.deactivation_distance_m,
+            ),
+            (
+                "collision.deactivation_distance_m",
+                self.collision.deactivation_distance_m,
+            ),
             ("reach.deactivation_score", self.reach.deactivation_score),
         ];
         for (field, v) in finite {
@@ -288,19 +302,41 @@ impl OptimizerConfig {
             }
         }
         if self.track.desired_distance_m <= 0.0 {
-            return invalid("track.desired_distance_m", format!("must be positive, got {}", self.track.desired_distance_m));
+            return invalid(
+                "track.desired_distance_m",
+                format!("must be positive, got {}", self.track.desired_distance_m),
+            );
         }
-        if !(self.occlusion.cone_base_radius_m.is_finite() && self.occlusion.cone_base_radius_m >= 0.0) {
-            return invalid("occlusion.cone_base_radius_m", format!("must be >= 0, got {}", self.occlusion.cone_base_radius_m));
+        if !(self.occlusion.cone_base_radius_m.is_finite()
+            && self.occlusion.cone_base_radius_m >= 0.0)
+        {
+            return invalid(
+                "occlusion.cone_base_radius_m",
+                format!("must be >= 0, got {}", self.occlusion.cone_base_radius_m),
+            );
         }
         if self.occlusion.samples < 2 {
-            return invalid("occlusion.samples", format!("need at least 2, got {}", self.occlusion.samples));
+            return invalid(
+                "occlusion.samples",
+                format!("need at least 2, got {}", self.occlusion.samples),
+            );
         }
         if !(self.collision.body_radius_m.is_finite() && self.collision.body_radius_m >= 0.0) {
-            return invalid("collision.body_radius_m", format!("must be >= 0, got {}", self.collision.body_radius_m));
+            return invalid(
+                "collision.body_radius_m",
+                format!("must be >= 0, got {}", self.collision.body_radius_m),
+            );
         }
-        if !self.collision.body_center_in_camera_m.iter().all(|v| v.is_finite()) {
-            return invalid("collision.body_center_in_camera_m", "must be finite".to_string());
+        if !self
+            .collision
+            .body_center_in_camera_m
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return invalid(
+                "collision.body_center_in_camera_m",
+                "must be finite".to_string(),
+            );
         }
         let s = &self.solver;
         if s.max_iterations == 0 {
@@ -316,7 +352,10 @@ impl OptimizerConfig {
             }
         }
         if s.panoc_lbfgs_memory == 0 {
-            return invalid("solver.panoc_lbfgs_memory", "must be at least 1".to_string());
+            return invalid(
+                "solver.panoc_lbfgs_memory",
+                "must be at least 1".to_string(),
+            );
         }
         Ok(())
     }
@@ -361,11 +400,19 @@ mod tests {
     fn the_four_configurations_switch_the_right_terms() {
         let on = |c: UConfiguration| {
             let c = OptimizerConfig::for_configuration(c);
-            (c.track.enabled, c.occlusion.enabled, c.collision.enabled, c.reach.enabled)
+            (
+                c.track.enabled,
+                c.occlusion.enabled,
+                c.collision.enabled,
+                c.reach.enabled,
+            )
         };
         assert_eq!(on(UConfiguration::TrackOccl), (true, true, false, false));
         assert_eq!(on(UConfiguration::TrackOcclCol), (true, true, true, false));
-        assert_eq!(on(UConfiguration::TrackOcclReach), (true, true, false, true));
+        assert_eq!(
+            on(UConfiguration::TrackOcclReach),
+            (true, true, false, true)
+        );
         assert_eq!(on(UConfiguration::All), (true, true, true, true));
         let parsed: UConfiguration = serde_json::from_str("\"track_occl_reach\"").unwrap();
         assert_eq!(parsed, UConfiguration::TrackOcclReach);

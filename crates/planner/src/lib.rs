@@ -20,7 +20,7 @@ pub mod terms;
 
 pub use config::{OptimizerConfig, SolverKind, UConfiguration};
 pub use optimizer::{Objective, Optimizer, OptimizerOutput, SolveStatus};
-pub use pose::{apply_delta, PoseGradient};
+pub use pose::{PoseGradient, apply_delta};
 pub use reach::ReachabilityScore;
 pub use rescale::Cubic;
 pub use terms::TermValues;

@@ -9,11 +9,17 @@ use optimization_engine::{Problem, SolverError};
 use serde::Serialize;
 use sightline_robot::DistanceField;
 
+use crate::OptimizerError;
 use crate::config::{OptimizerConfig, SolverKind};
-use crate::pose::{apply_delta, gradient_in_delta, PoseGradient};
+use crate::pose::{PoseGradient, apply_delta, gradient_in_delta};
 use crate::reach::ReachabilityScore;
 use crate::terms::{self, TermValues};
-use crate::OptimizerError;
+
+/// One evaluation of U at Δ: every term, and ∂U/∂Δ.
+type Evaluate<'e> = dyn Fn(&[f64; 6]) -> (TermValues, [f64; 6]) + 'e;
+
+/// The last point PANOC asked about: Δ, U(Δ), ∂U/∂Δ.
+type Memo = RefCell<Option<([f64; 6], f64, [f64; 6])>>;
 
 /// U as a function of Δx_ee around one current camera pose, for one target and one map.
 pub struct Objective<'a> {
@@ -33,13 +39,25 @@ impl<'a> Objective<'a> {
         field: &'a dyn DistanceField,
         reach: Option<&'a dyn ReachabilityScore>,
     ) -> Result<Self, OptimizerError> {
-        let pose_finite = current_world_from_camera.translation.vector.iter().all(|v| v.is_finite())
-            && current_world_from_camera.rotation.coords.iter().all(|v| v.is_finite());
+        let pose_finite = current_world_from_camera
+            .translation
+            .vector
+            .iter()
+            .all(|v| v.is_finite())
+            && current_world_from_camera
+                .rotation
+                .coords
+                .iter()
+                .all(|v| v.is_finite());
         if !pose_finite {
-            return Err(OptimizerError::NonFinite { what: "current_world_from_camera" });
+            return Err(OptimizerError::NonFinite {
+                what: "current_world_from_camera",
+            });
         }
         if !target_in_world.coords.iter().all(|v| v.is_finite()) {
-            return Err(OptimizerError::NonFinite { what: "target_in_world" });
+            return Err(OptimizerError::NonFinite {
+                what: "target_in_world",
+            });
         }
         if config.reach.enabled && reach.is_none() {
             return Err(OptimizerError::MissingReachability);
@@ -57,7 +75,10 @@ impl<'a> Objective<'a> {
     pub fn evaluate(&self, delta: &[f64; 6]) -> (TermValues, [f64; 6]) {
         let pose = apply_delta(&self.current_world_from_camera, delta);
         let (values, gradient) = self.evaluate_pose(&pose);
-        (values, gradient_in_delta(&self.current_world_from_camera, delta, &gradient))
+        (
+            values,
+            gradient_in_delta(&self.current_world_from_camera, delta, &gradient),
+        )
     }
 
     /// Every term at a camera pose, and the gradient of U with respect to that pose.
@@ -86,7 +107,12 @@ impl<'a> Objective<'a> {
             gradient.add_scaled(&track.gradient, 1.0);
         }
         if c.occlusion.enabled {
-            let e = terms::occlusion(&c.occlusion, world_from_camera, &self.target_in_world, self.field);
+            let e = terms::occlusion(
+                &c.occlusion,
+                world_from_camera,
+                &self.target_in_world,
+                self.field,
+            );
             values.occlusion = e.value;
             values.occlusion_distance_m = Some(e.measure);
             gradient.add_scaled(&e.gradient, 1.0);
@@ -166,7 +192,13 @@ impl Optimizer {
         field: &'a dyn DistanceField,
         reach: Option<&'a dyn ReachabilityScore>,
     ) -> Result<Objective<'a>, OptimizerError> {
-        Objective::new(&self.config, current_world_from_camera, target_in_world, field, reach)
+        Objective::new(
+            &self.config,
+            current_world_from_camera,
+            target_in_world,
+            field,
+            reach,
+        )
     }
 
     /// Solves eq. 2 from Δ = 0 with the configured solver. Deterministic: a plain function
@@ -178,7 +210,13 @@ impl Optimizer {
         field: &dyn DistanceField,
         reach: Option<&dyn ReachabilityScore>,
     ) -> Result<OptimizerOutput, OptimizerError> {
-        self.solve_with(self.config.solver.kind, current_world_from_camera, target_in_world, field, reach)
+        self.solve_with(
+            self.config.solver.kind,
+            current_world_from_camera,
+            target_in_world,
+            field,
+            reach,
+        )
     }
 
     /// [`Optimizer::solve`] with a chosen solver (the benchmarks compare the two).
@@ -226,9 +264,11 @@ impl Optimizer {
         })
     }
 
-    fn run_slsqp(&self, evaluate: &dyn Fn(&[f64; 6]) -> (TermValues, [f64; 6])) -> ([f64; 6], usize, SolveStatus) {
+    fn run_slsqp(&self, evaluate: &Evaluate<'_>) -> ([f64; 6], usize, SolveStatus) {
         let s = &self.config.solver;
-        let bounds: Vec<(f64, f64)> = (0..6).map(|k| (self.config.lower[k], self.config.upper[k])).collect();
+        let bounds: Vec<(f64, f64)> = (0..6)
+            .map(|k| (self.config.lower[k], self.config.upper[k]))
+            .collect();
         let calls = Cell::new(0usize);
         let objective = |x: &[f64], gradient: Option<&mut [f64]>, _: &mut ()| -> f64 {
             calls.set(calls.get() + 1);
@@ -244,12 +284,22 @@ impl Optimizer {
             xtol_abs: vec![s.xtol_abs; 6],
             ..slsqp::StopTols::default()
         };
-        let result = slsqp::minimize(objective, &[0.0; 6], &bounds, &no_constraints, (), s.max_iterations, Some(tolerances));
+        let result = slsqp::minimize(
+            objective,
+            &[0.0; 6],
+            &bounds,
+            &no_constraints,
+            (),
+            s.max_iterations,
+            Some(tolerances),
+        );
         let iterations = calls.get();
         match result {
             Ok((status, x, _)) => {
                 let status = match status {
-                    slsqp::SuccessStatus::MaxEvalReached | slsqp::SuccessStatus::MaxTimeReached => SolveStatus::IterationLimit,
+                    slsqp::SuccessStatus::MaxEvalReached | slsqp::SuccessStatus::MaxTimeReached => {
+                        SolveStatus::IterationLimit
+                    }
                     _ => SolveStatus::Converged,
                 };
                 (to_array(&x), iterations, status)
@@ -258,17 +308,17 @@ impl Optimizer {
         }
     }
 
-    fn run_panoc(&self, evaluate: &dyn Fn(&[f64; 6]) -> (TermValues, [f64; 6])) -> ([f64; 6], usize, SolveStatus) {
+    fn run_panoc(&self, evaluate: &Evaluate<'_>) -> ([f64; 6], usize, SolveStatus) {
         let s = &self.config.solver;
         // PANOC asks for the cost and the gradient separately, often at the same point:
         // remember the last evaluation.
-        let memo: RefCell<Option<([f64; 6], f64, [f64; 6])>> = RefCell::new(None);
+        let memo: Memo = RefCell::new(None);
         let both = |u: &[f64]| -> (f64, [f64; 6]) {
             let x = to_array(u);
-            if let Some((at, value, gradient)) = *memo.borrow() {
-                if at == x {
-                    return (value, gradient);
-                }
+            if let Some((at, value, gradient)) = *memo.borrow()
+                && at == x
+            {
+                return (value, gradient);
             }
             let (values, gradient) = evaluate(&x);
             *memo.borrow_mut() = Some((x, values.total, gradient));
@@ -276,7 +326,11 @@ impl Optimizer {
         };
         let cost = |u: &[f64], c: &mut f64| -> Result<(), SolverError> {
             *c = both(u).0;
-            if c.is_finite() { Ok(()) } else { Err(SolverError::NotFiniteComputation("U")) }
+            if c.is_finite() {
+                Ok(())
+            } else {
+                Err(SolverError::NotFiniteComputation("U"))
+            }
         };
         let gradient = |u: &[f64], g: &mut [f64]| -> Result<(), SolverError> {
             g.copy_from_slice(&both(u).1);
@@ -285,11 +339,16 @@ impl Optimizer {
         let rectangle = Rectangle::new(Some(&self.config.lower), Some(&self.config.upper));
         let problem = Problem::new(&rectangle, gradient, cost);
         let mut cache = PANOCCache::new(6, s.panoc_tolerance, s.panoc_lbfgs_memory);
-        let mut optimizer = PANOCOptimizer::new(problem, &mut cache).with_max_iter(s.max_iterations);
+        let mut optimizer =
+            PANOCOptimizer::new(problem, &mut cache).with_max_iter(s.max_iterations);
         let mut u = [0.0; 6];
         match optimizer.solve(&mut u) {
             Ok(status) => {
-                let kind = if status.has_converged() { SolveStatus::Converged } else { SolveStatus::IterationLimit };
+                let kind = if status.has_converged() {
+                    SolveStatus::Converged
+                } else {
+                    SolveStatus::IterationLimit
+                };
                 (u, status.iterations(), kind)
             }
             Err(_) => ([0.0; 6], 0, SolveStatus::SolverStopped),
@@ -333,28 +392,42 @@ mod tests {
     #[test]
     fn analytic_gradient_matches_finite_differences() {
         let config = OptimizerConfig::for_configuration(UConfiguration::All);
-        let field = Sphere { center: Point3::new(0.4, 0.15, 0.1), radius_m: 0.1 };
+        let field = Sphere {
+            center: Point3::new(0.4, 0.15, 0.1),
+            radius_m: 0.1,
+        };
         let current = pose([0.05, -0.1, 0.2], Vector3::new(1.0, 0.3, -0.2));
         let target = Point3::new(0.9, 0.1, 0.0);
         let objective = Objective::new(&config, &current, &target, &field, Some(&Bowl)).unwrap();
         let delta = [0.01, -0.02, 0.015, 0.05, -0.08, 0.1];
         let (values, gradient) = objective.evaluate(&delta);
-        assert!(values.occlusion > 0.0 && values.collision > 0.0 && values.reach > 0.0, "{values}");
+        assert!(
+            values.occlusion > 0.0 && values.collision > 0.0 && values.reach > 0.0,
+            "{values}"
+        );
         for k in 0..6 {
             let h = 1e-6;
             let mut plus = delta;
             plus[k] += h;
             let mut minus = delta;
             minus[k] -= h;
-            let fd = (objective.evaluate(&plus).0.total - objective.evaluate(&minus).0.total) / (2.0 * h);
+            let fd = (objective.evaluate(&plus).0.total - objective.evaluate(&minus).0.total)
+                / (2.0 * h);
             let tol = 1e-4 * (1.0 + fd.abs());
-            assert!((fd - gradient[k]).abs() < tol, "component {k}: analytic {} vs fd {fd}", gradient[k]);
+            assert!(
+                (fd - gradient[k]).abs() < tol,
+                "component {k}: analytic {} vs fd {fd}",
+                gradient[k]
+            );
         }
     }
 
     #[test]
     fn both_solvers_stay_in_bounds_and_lower_u() {
-        let field = HalfSpace { point: Point3::new(0.0, 0.0, -0.5), normal: Vector3::z() };
+        let field = HalfSpace {
+            point: Point3::new(0.0, 0.0, -0.5),
+            normal: Vector3::z(),
+        };
         let current = pose([0.0, 0.0, 0.0], Vector3::new(1.0, 0.6, 0.0));
         let target = Point3::new(1.5, 0.0, 0.0);
         for kind in [SolverKind::Slsqp, SolverKind::Panoc] {
@@ -362,7 +435,11 @@ mod tests {
             config.solver.kind = kind;
             let optimizer = Optimizer::new(config.clone()).unwrap();
             let out = optimizer.solve(&current, &target, &field, None).unwrap();
-            assert!(out.terms.total < out.terms_at_start.total, "{kind:?}: {:?}", out);
+            assert!(
+                out.terms.total < out.terms_at_start.total,
+                "{kind:?}: {:?}",
+                out
+            );
             for k in 0..6 {
                 assert!(out.delta[k] >= config.lower[k] && out.delta[k] <= config.upper[k]);
             }
@@ -372,14 +449,24 @@ mod tests {
     #[test]
     fn reach_on_without_a_score_is_an_error() {
         let optimizer = Optimizer::new(OptimizerConfig::default()).unwrap();
-        let r = optimizer.solve(&Isometry3::identity(), &Point3::new(1.0, 0.0, 0.0), &NoObstacles::default(), None);
+        let r = optimizer.solve(
+            &Isometry3::identity(),
+            &Point3::new(1.0, 0.0, 0.0),
+            &NoObstacles::default(),
+            None,
+        );
         assert!(matches!(r, Err(OptimizerError::MissingReachability)));
     }
 
     #[test]
     fn non_finite_target_is_an_error_not_a_nan() {
         let optimizer = Optimizer::new(OptimizerConfig::track_only()).unwrap();
-        let r = optimizer.solve(&Isometry3::identity(), &Point3::new(f64::NAN, 0.0, 0.0), &NoObstacles::default(), None);
+        let r = optimizer.solve(
+            &Isometry3::identity(),
+            &Point3::new(f64::NAN, 0.0, 0.0),
+            &NoObstacles::default(),
+            None,
+        );
         assert!(matches!(r, Err(OptimizerError::NonFinite { .. })));
     }
 }

@@ -49,16 +49,20 @@ impl PoseGradient {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.position.iter().chain(self.rotation_in_world.iter()).all(|v| v.is_finite())
+        self.position
+            .iter()
+            .chain(self.rotation_in_world.iter())
+            .all(|v| v.is_finite())
     }
 }
 
 /// The camera pose reached by applying `delta = [Δpx, Δpy, Δpz, φx, φy, φz]` to
 /// `world_from_camera` (see the module documentation for the convention).
 pub fn apply_delta(world_from_camera: &Isometry3<f64>, delta: &[f64; 6]) -> Isometry3<f64> {
-    let translation = world_from_camera.translation.vector + Vector3::new(delta[0], delta[1], delta[2]);
-    let rotation =
-        world_from_camera.rotation * UnitQuaternion::from_euler_angles(delta[3], delta[4], delta[5]);
+    let translation =
+        world_from_camera.translation.vector + Vector3::new(delta[0], delta[1], delta[2]);
+    let rotation = world_from_camera.rotation
+        * UnitQuaternion::from_euler_angles(delta[3], delta[4], delta[5]);
     Isometry3::from_parts(Translation3::from(translation), rotation)
 }
 
@@ -87,7 +91,8 @@ pub fn gradient_in_delta(
     delta: &[f64; 6],
     gradient: &PoseGradient,
 ) -> [f64; 6] {
-    let m = euler_rate_to_world_angular_velocity(world_from_camera, &[delta[3], delta[4], delta[5]]);
+    let m =
+        euler_rate_to_world_angular_velocity(world_from_camera, &[delta[3], delta[4], delta[5]]);
     let rotation = m.transpose() * gradient.rotation_in_world;
     [
         gradient.position.x,
@@ -114,7 +119,11 @@ mod tests {
     fn delta_translates_in_world_and_rotates_in_camera_frame() {
         let pose = some_pose();
         let goal = apply_delta(&pose, &[0.01, 0.02, -0.03, 0.0, 0.0, 0.1]);
-        assert!((goal.translation.vector - pose.translation.vector - Vector3::new(0.01, 0.02, -0.03)).norm() < 1e-12);
+        assert!(
+            (goal.translation.vector - pose.translation.vector - Vector3::new(0.01, 0.02, -0.03))
+                .norm()
+                < 1e-12
+        );
         // A pure φz increment rolls about the camera's own z axis: the axis is unchanged.
         let z_before = pose.rotation * Vector3::z();
         let z_after = goal.rotation * Vector3::z();
@@ -135,7 +144,11 @@ mod tests {
             let moved = apply_delta(&pose, &[0.0, 0.0, 0.0, p[0], p[1], p[2]]).rotation;
             // moved = exp([ω h]×) base → ω = log(moved base⁻¹) / h
             let omega = (moved * base.inverse()).scaled_axis() / h;
-            assert!((omega - m.column(k)).norm() < 1e-6, "column {k}: {omega} vs {}", m.column(k));
+            assert!(
+                (omega - m.column(k)).norm() < 1e-6,
+                "column {k}: {omega} vs {}",
+                m.column(k)
+            );
         }
     }
 }

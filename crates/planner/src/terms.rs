@@ -42,7 +42,11 @@ pub struct TrackEval {
 }
 
 /// F_track = G_wd(|d_des − d|) + G_wθ(θ) (eq. 4).
-pub fn track(config: &TrackConfig, world_from_camera: &Isometry3<f64>, target_in_world: &Point3<f64>) -> TrackEval {
+pub fn track(
+    config: &TrackConfig,
+    world_from_camera: &Isometry3<f64>,
+    target_in_world: &Point3<f64>,
+) -> TrackEval {
     let camera_in_world = Point3::from(world_from_camera.translation.vector);
     let to_target: Vector3<f64> = target_in_world - camera_in_world;
     let d = to_target.norm();
@@ -73,7 +77,11 @@ pub fn track(config: &TrackConfig, world_from_camera: &Isometry3<f64>, target_in
             // Facing straight away (θ = π): any axis perpendicular to z turns the camera
             // round; pick one so the optimiser does not sit on the maximum.
             let perpendicular = view_axis.cross(&Vector3::x());
-            let perpendicular = if perpendicular.norm() > 0.1 { perpendicular } else { view_axis.cross(&Vector3::y()) };
+            let perpendicular = if perpendicular.norm() > 0.1 {
+                perpendicular
+            } else {
+                view_axis.cross(&Vector3::y())
+            };
             gradient.rotation_in_world -= perpendicular.normalize() * slope;
         }
         (theta, config.w_angle.value(theta))
@@ -111,10 +119,22 @@ pub fn cone_distance(
     let length = axis.norm();
     let radius = config.cone_base_radius_m;
     let hyp2 = length * length + radius * radius;
-    let cos_alpha = if hyp2 > TINY_M { length / hyp2.sqrt() } else { 1.0 };
+    let cos_alpha = if hyp2 > TINY_M {
+        length / hyp2.sqrt()
+    } else {
+        1.0
+    };
     // d cos α / dL = R² / (L² + R²)^{3/2}
-    let dcos_dlength = if hyp2 > TINY_M { radius * radius / (hyp2 * hyp2.sqrt()) } else { 0.0 };
-    let dlength_dp = if length > TINY_M { -axis / length } else { Vector3::zeros() };
+    let dcos_dlength = if hyp2 > TINY_M {
+        radius * radius / (hyp2 * hyp2.sqrt())
+    } else {
+        0.0
+    };
+    let dlength_dp = if length > TINY_M {
+        -axis / length
+    } else {
+        Vector3::zeros()
+    };
 
     let n = config.samples.max(2);
     let mut best = (f64::INFINITY, Vector3::zeros());
@@ -160,7 +180,8 @@ pub fn camera_body_distance(
     world_from_camera: &Isometry3<f64>,
     field: &dyn DistanceField,
 ) -> (f64, PoseGradient) {
-    let offset_in_world = world_from_camera.rotation * Vector3::from(config.body_center_in_camera_m);
+    let offset_in_world =
+        world_from_camera.rotation * Vector3::from(config.body_center_in_camera_m);
     let center = Point3::from(world_from_camera.translation.vector + offset_in_world);
     let (phi, grad_phi) = field.distance_and_gradient(&center);
     let gradient = PoseGradient {
@@ -173,7 +194,11 @@ pub fn camera_body_distance(
 
 /// F_col = G_wcol(d_ee) if d_ee < u_col, else 0 (eq. 6). Grows as the camera nears an
 /// obstacle; d_ee < 0 when the camera body is inside one.
-pub fn collision(config: &CollisionConfig, world_from_camera: &Isometry3<f64>, field: &dyn DistanceField) -> TermEval {
+pub fn collision(
+    config: &CollisionConfig,
+    world_from_camera: &Isometry3<f64>,
+    field: &dyn DistanceField,
+) -> TermEval {
     let (distance, gradient) = camera_body_distance(config, world_from_camera, field);
     let mut eval = TermEval {
         value: 0.0,
@@ -188,7 +213,11 @@ pub fn collision(config: &CollisionConfig, world_from_camera: &Isometry3<f64>, f
 }
 
 /// F_reach = G_wreach(V) if V < u_reach, else 0 (eq. 7). Grows as reachability falls.
-pub fn reach(config: &ReachConfig, world_from_camera: &Isometry3<f64>, score: &dyn ReachabilityScore) -> TermEval {
+pub fn reach(
+    config: &ReachConfig,
+    world_from_camera: &Isometry3<f64>,
+    score: &dyn ReachabilityScore,
+) -> TermEval {
     let (v, gradient) = score.score_and_gradient(world_from_camera);
     let v = if v.is_finite() { v } else { 0.0 };
     let mut eval = TermEval {
@@ -273,7 +302,11 @@ mod tests {
     #[test]
     fn track_is_zero_on_target_at_desired_distance() {
         let cfg = TrackConfig::default();
-        let e = track(&cfg, &camera_at([0.0, 0.0, 0.0], Vector3::x()), &Point3::new(1.0, 0.0, 0.0));
+        let e = track(
+            &cfg,
+            &camera_at([0.0, 0.0, 0.0], Vector3::x()),
+            &Point3::new(1.0, 0.0, 0.0),
+        );
         assert!(close(e.value, 0.0, 1e-15));
         assert!(e.gradient.position.norm() < 1e-12 && e.gradient.rotation_in_world.norm() < 1e-12);
     }
@@ -284,7 +317,11 @@ mod tests {
         let cfg = TrackConfig::default();
         let theta = 30f64.to_radians();
         let looking = Vector3::new(theta.cos(), theta.sin(), 0.0);
-        let e = track(&cfg, &camera_at([0.0, 0.0, 0.0], looking), &Point3::new(1.5, 0.0, 0.0));
+        let e = track(
+            &cfg,
+            &camera_at([0.0, 0.0, 0.0], looking),
+            &Point3::new(1.5, 0.0, 0.0),
+        );
         // G_wd(0.5) = 0.5 (1.0 · 0.5)^3 = 0.0625
         assert!(close(e.distance_value, 0.0625, 1e-12));
         // G_wθ(π/6) = 7.5 (1.5 π/6)^3 = 7.5 (π/4)^3 = 3.6335...
@@ -296,31 +333,52 @@ mod tests {
         // ∂G_wd/∂x = −G'(0.5) = −1.5 · 0.5² = −0.375; the θ part adds (z − c u)_x G'/(s d) = 0.
         let slope_theta = 3.0 * 7.5 * 1.5 * (1.5 * theta).powi(2);
         let expected_x = -0.375 + (looking.x - theta.cos()) / (theta.sin() * 1.5) * slope_theta;
-        assert!(close(e.gradient.position.x, expected_x, 1e-9), "{} vs {expected_x}", e.gradient.position.x);
+        assert!(
+            close(e.gradient.position.x, expected_x, 1e-9),
+            "{} vs {expected_x}",
+            e.gradient.position.x
+        );
         // The axis is 30° about +z from the target: rotating further about +z raises θ.
-        assert!(close(e.gradient.rotation_in_world.z, slope_theta, 1e-9), "{}", e.gradient.rotation_in_world.z);
+        assert!(
+            close(e.gradient.rotation_in_world.z, slope_theta, 1e-9),
+            "{}",
+            e.gradient.rotation_in_world.z
+        );
     }
 
     #[test]
     fn occlusion_matches_hand_computed_values_and_signs() {
-        let cfg = OcclusionConfig { cone_base_radius_m: 0.0, samples: 101, ..OcclusionConfig::default() };
+        let cfg = OcclusionConfig {
+            cone_base_radius_m: 0.0,
+            samples: 101,
+            ..OcclusionConfig::default()
+        };
         let camera = camera_at([0.0, 0.0, 0.0], Vector3::x());
         let target = Point3::new(1.0, 0.0, 0.0);
         // A sphere of radius 0.1 centred 0.2 m off the line of sight at x = 0.5: d_Λ = 0.1.
-        let near = Sphere { center: Point3::new(0.5, 0.2, 0.0), radius_m: 0.1 };
+        let near = Sphere {
+            center: Point3::new(0.5, 0.2, 0.0),
+            radius_m: 0.1,
+        };
         let e = occlusion(&cfg, &camera, &target, &near);
         assert!(close(e.measure, 0.1, 1e-9), "{}", e.measure);
         assert!(close(e.value, 1.0, 1e-8)); // −(5·0.1 − 1.5)^3 = 1
         // Moving the camera towards −y moves the cone away from the sphere: value drops.
         assert!(e.gradient.position.y > 0.0);
         // The sphere on the line of sight, centre on the axis: penetration 0.1 ⇒ d_Λ = −0.1.
-        let blocking = Sphere { center: Point3::new(0.5, 0.0, 0.0), radius_m: 0.1 };
+        let blocking = Sphere {
+            center: Point3::new(0.5, 0.0, 0.0),
+            radius_m: 0.1,
+        };
         let e_block = occlusion(&cfg, &camera, &target, &blocking);
         assert!(close(e_block.measure, -0.1, 1e-9), "{}", e_block.measure);
         assert!(close(e_block.value, 8.0, 1e-8)); // −(−0.5 − 1.5)^3 = 8
         assert!(e_block.value > e.value);
         // Far away: switched off, value and gradient zero.
-        let far = Sphere { center: Point3::new(0.5, 0.5, 0.0), radius_m: 0.1 };
+        let far = Sphere {
+            center: Point3::new(0.5, 0.5, 0.0),
+            radius_m: 0.1,
+        };
         let e_far = occlusion(&cfg, &camera, &target, &far);
         assert!(close(e_far.measure, 0.4, 1e-9));
         assert_eq!(e_far.value, 0.0);
@@ -329,11 +387,18 @@ mod tests {
 
     #[test]
     fn occlusion_cone_radius_shrinks_the_distance() {
-        let cfg = OcclusionConfig { cone_base_radius_m: 0.1, samples: 101, ..OcclusionConfig::default() };
+        let cfg = OcclusionConfig {
+            cone_base_radius_m: 0.1,
+            samples: 101,
+            ..OcclusionConfig::default()
+        };
         let camera = camera_at([0.0, 0.0, 0.0], Vector3::x());
         // Obstacle beside the base: distance from the axis end 0.3, from the inscribed
         // sphere there R cos α = 0.1 / √1.01 less.
-        let s = Sphere { center: Point3::new(1.0, 0.4, 0.0), radius_m: 0.1 };
+        let s = Sphere {
+            center: Point3::new(1.0, 0.4, 0.0),
+            radius_m: 0.1,
+        };
         let (d, _) = cone_distance(&cfg, &Point3::origin(), &Point3::new(1.0, 0.0, 0.0), &s);
         let expected = 0.3 - 0.1 / 1.01f64.sqrt();
         assert!(close(d, expected, 1e-9), "{d} vs {expected}");
@@ -342,8 +407,15 @@ mod tests {
 
     #[test]
     fn collision_matches_hand_computed_values_and_signs() {
-        let cfg = CollisionConfig { body_center_in_camera_m: [0.0, 0.0, 0.0], body_radius_m: 0.05, ..CollisionConfig::default() };
-        let wall = HalfSpace { point: Point3::new(0.0, 0.0, 0.0), normal: Vector3::z() };
+        let cfg = CollisionConfig {
+            body_center_in_camera_m: [0.0, 0.0, 0.0],
+            body_radius_m: 0.05,
+            ..CollisionConfig::default()
+        };
+        let wall = HalfSpace {
+            point: Point3::new(0.0, 0.0, 0.0),
+            normal: Vector3::z(),
+        };
         let at = |z: f64| camera_at([0.0, 0.0, z], Vector3::x());
         let e = collision(&cfg, &at(0.55), &wall);
         assert!(close(e.measure, 0.5, 1e-12));
@@ -364,15 +436,26 @@ mod tests {
 
     #[test]
     fn collision_body_offset_gives_a_rotation_gradient() {
-        let cfg = CollisionConfig { body_center_in_camera_m: [0.0, 0.0, -0.1], body_radius_m: 0.0, ..CollisionConfig::default() };
-        let wall = HalfSpace { point: Point3::new(0.0, 0.0, 0.0), normal: Vector3::z() };
+        let cfg = CollisionConfig {
+            body_center_in_camera_m: [0.0, 0.0, -0.1],
+            body_radius_m: 0.0,
+            ..CollisionConfig::default()
+        };
+        let wall = HalfSpace {
+            point: Point3::new(0.0, 0.0, 0.0),
+            normal: Vector3::z(),
+        };
         // Looking along +x: the body is 0.1 m behind, at −x. Rotating about +y swings the
         // body's −x offset up (ŷ × −x̂ = +ẑ), away from the floor, which lowers F_col:
         // ∂F/∂ω_y = G'(d) · ((R o) × ∇φ)_y = G'(0.5) · 0.1 < 0.
         let pose = camera_at([0.0, 0.0, 0.5], Vector3::x());
         let e = collision(&cfg, &pose, &wall);
         let expected = cfg.w.derivative(0.5) * 0.1;
-        assert!(close(e.gradient.rotation_in_world.y, expected, 1e-12), "{}", e.gradient.rotation_in_world);
+        assert!(
+            close(e.gradient.rotation_in_world.y, expected, 1e-12),
+            "{}",
+            e.gradient.rotation_in_world
+        );
         assert!(e.gradient.rotation_in_world.y < 0.0);
     }
 
@@ -392,7 +475,11 @@ mod tests {
         assert!(close(e.measure, 0.4, 1e-12));
         assert!(close(e.value, 5000.0, 1e-6));
         // G'(0.4) = 3·(−5)·100·(−10)^2 = −150000; dV/dx = 0.5 ⇒ −75000
-        assert!(close(e.gradient.position.x, -75000.0, 1e-3), "{}", e.gradient.position.x);
+        assert!(
+            close(e.gradient.position.x, -75000.0, 1e-3),
+            "{}",
+            e.gradient.position.x
+        );
         // V = 0.6 ≥ u_reach: off.
         assert_eq!(reach(&cfg, &at(0.8), &Linear).value, 0.0);
     }

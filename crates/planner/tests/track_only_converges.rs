@@ -1,8 +1,10 @@
 //! Must show: with only F_track, a camera at 1.5 m whose optical axis is 30° off the target
 //! is brought to about d_des and θ ≈ 0 within a few steps, never leaving the bounds.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failure is a test failure
+
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use sightline_planner::{apply_delta, Optimizer, OptimizerConfig, SolverKind};
+use sightline_planner::{Optimizer, OptimizerConfig, SolverKind, apply_delta};
 use sightline_robot::NoObstacles;
 
 fn run(kind: SolverKind) -> Vec<(f64, f64)> {
@@ -13,11 +15,16 @@ fn run(kind: SolverKind) -> Vec<(f64, f64)> {
     // 1.5 m from the target along −y, optical axis turned 30° about a tilted axis.
     let camera = Point3::new(-1.0, 0.6, 1.5);
     let at_target = UnitQuaternion::rotation_between(&Vector3::z(), &(target - camera)).unwrap();
-    let off = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(Vector3::new(1.0, 0.0, 1.0)), 30f64.to_radians());
+    let off = UnitQuaternion::from_axis_angle(
+        &nalgebra::Unit::new_normalize(Vector3::new(1.0, 0.0, 1.0)),
+        30f64.to_radians(),
+    );
     let mut pose = Isometry3::from_parts(Translation3::from(camera.coords), off * at_target);
     let mut trace = Vec::new();
     for _ in 0..20 {
-        let out = optimizer.solve(&pose, &target, &NoObstacles::default(), None).unwrap();
+        let out = optimizer
+            .solve(&pose, &target, &NoObstacles::default(), None)
+            .unwrap();
         for k in 0..6 {
             assert!(
                 out.delta[k] >= config.lower[k] && out.delta[k] <= config.upper[k],
@@ -40,18 +47,30 @@ fn track_only_reaches_desired_distance_and_centres_the_target() {
         let trace = run(kind);
         eprintln!("{kind:?}: (d, θ) per step {trace:.3?}");
         let (d0, theta0) = trace[0];
-        assert!(theta0 < 30f64.to_radians(), "{kind:?}: the first step must turn towards the target");
+        assert!(
+            theta0 < 30f64.to_radians(),
+            "{kind:?}: the first step must turn towards the target"
+        );
         assert!(d0 < 1.5);
         // θ: 30° against a 0.2 rad per-axis bound; ≈ 0 after the second step.
         let (_, theta2) = trace[1];
-        assert!(theta2 < 0.01, "{kind:?}: θ after 2 steps = {theta2}, trace {trace:?}");
+        assert!(
+            theta2 < 0.01,
+            "{kind:?}: θ after 2 steps = {theta2}, trace {trace:?}"
+        );
         // d: 0.5 m at 0.05 m per step needs 10 steps; ≈ d_des after the tenth.
         let (d10, theta10) = trace[9];
-        assert!((d10 - 1.0).abs() < 0.01, "{kind:?}: d after 10 steps = {d10}, trace {trace:?}");
+        assert!(
+            (d10 - 1.0).abs() < 0.01,
+            "{kind:?}: d after 10 steps = {d10}, trace {trace:?}"
+        );
         assert!(theta10 < 0.01);
         // And it stays there.
         for (d, theta) in &trace[9..] {
-            assert!((d - 1.0).abs() < 0.01 && *theta < 0.01, "{kind:?}: {trace:?}");
+            assert!(
+                (d - 1.0).abs() < 0.01 && *theta < 0.01,
+                "{kind:?}: {trace:?}"
+            );
         }
     }
 }
