@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod exit;
+mod robot;
 mod wire;
 
 /// Sightline: keep a moving target in view of an arm-mounted camera, dodging obstacles.
@@ -23,12 +24,15 @@ struct Cli {
 enum Command {
     /// Check wire buffers: verify and print files holding Sightline messages.
     Wire(wire::Args),
+    /// Robot model: inspect a URDF, forward kinematics.
+    Robot(robot::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Wire(args) => wire::run(args),
+        Command::Robot(args) => robot::run(args),
     };
     exit::report(result)
 }
