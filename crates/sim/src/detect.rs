@@ -103,7 +103,9 @@ pub fn target_visibility(spec: &DetectionSpec, input: &DetectorInput<'_>) -> Res
         return Err(Miss::OutOfView);
     }
     let k = camera.intrinsics;
-    let (u, v) = k.project(&centre_in_camera.coords);
+    let Some((u, v)) = k.project(&centre_in_camera) else {
+        return Err(Miss::OutOfView);
+    };
     let m = spec.image_margin_px;
     if !(u >= m
         && u <= f64::from(k.width) - 1.0 - m
@@ -239,7 +241,7 @@ mod tests {
                 &Point3::new(-1.0, 1.1, 1.5),
                 &world.target.position_in_world,
             ),
-            intrinsics: Intrinsics::from_fov(640, 480, 70.0, 55.0),
+            intrinsics: crate::render::intrinsics_from_fov(640, 480, 70.0, 55.0),
             min_range_m: 0.25,
             max_range_m: 6.0,
         };

@@ -6,6 +6,8 @@
 //! - [`shapes`]: solid shapes, analytic ray casts and distances.
 //! - [`render`]: ray-cast depth images of the whole world, the arm included.
 //! - [`detect`]: marker detection from geometry, behind the [`detect::MarkerDetector`] seam.
+//! - [`simulation`]: one lock-step test: observe (render, encode, detect), apply a command,
+//!   advance in substeps, check collisions, record.
 //! - [`metrics`]: collisions, elapsed steps, IK failure and tracking rates, step traces.
 
 pub mod detect;
@@ -13,6 +15,7 @@ pub mod metrics;
 pub mod render;
 pub mod scenario;
 pub mod shapes;
+pub mod simulation;
 pub mod world;
 
 pub use detect::{Detection, DetectorInput, GeometricDetector, MarkerDetector, Miss};
@@ -20,4 +23,8 @@ pub use metrics::{IkOutcome, MetricsRecorder, StepRecord, TermValues, TestMetric
 pub use render::{DepthImage, DepthSensor, Intrinsics, Renderer, SceneView};
 pub use scenario::{Case, Overrides, ScenarioError, ScenarioFile};
 pub use shapes::{Body, Shape};
+pub use simulation::{
+    ArmCommand, CameraDetection, CameraMount, EncodedFrame, JointState, Observation, SimError,
+    SimOptions, Simulation, StepReport, load_robot,
+};
 pub use world::{Obstacle, Target, World};

@@ -11,41 +11,22 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use sightline_robot::Capsule;
 
+pub use sightline_perception::{DepthImage, PinholeIntrinsics as Intrinsics};
+
 use crate::scenario::CameraSpec;
 use crate::shapes::{Body, LocalPrimitive};
 
-/// Pinhole intrinsics in pixels (ROS convention: pixel centres at integer coordinates).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
-
-impl Intrinsics {
-    /// From an image size and full fields of view, centred.
-    pub fn from_fov(width: u32, height: u32, hfov_deg: f64, vfov_deg: f64) -> Self {
-        let w = f64::from(width);
-        let h = f64::from(height);
-        Intrinsics {
-            width,
-            height,
-            fx: 0.5 * w / (0.5 * hfov_deg.to_radians()).tan(),
-            fy: 0.5 * h / (0.5 * vfov_deg.to_radians()).tan(),
-            cx: 0.5 * (w - 1.0),
-            cy: 0.5 * (h - 1.0),
-        }
-    }
-
-    /// Pixel coordinates of a point in the camera frame (z > 0 assumed).
-    pub fn project(&self, point_in_camera: &Vector3<f64>) -> (f64, f64) {
-        (
-            self.fx * point_in_camera.x / point_in_camera.z + self.cx,
-            self.fy * point_in_camera.y / point_in_camera.z + self.cy,
-        )
+/// Centred pinhole intrinsics from an image size and full fields of view (degrees).
+pub fn intrinsics_from_fov(width: u32, height: u32, hfov_deg: f64, vfov_deg: f64) -> Intrinsics {
+    let w = f64::from(width);
+    let h = f64::from(height);
+    Intrinsics {
+        width,
+        height,
+        fx: 0.5 * w / (0.5 * hfov_deg.to_radians()).tan(),
+        fy: 0.5 * h / (0.5 * vfov_deg.to_radians()).tan(),
+        cx: 0.5 * (w - 1.0),
+        cy: 0.5 * (h - 1.0),
     }
 }
 
@@ -65,7 +46,7 @@ pub struct DepthSensor {
 impl DepthSensor {
     pub fn from_spec(spec: &CameraSpec) -> Self {
         DepthSensor {
-            intrinsics: Intrinsics::from_fov(
+            intrinsics: intrinsics_from_fov(
                 spec.width_px,
                 spec.height_px,
                 spec.hfov_deg,
@@ -78,20 +59,6 @@ impl DepthSensor {
             noise_b_per_m: spec.noise_b_per_m,
             min_incidence_cos: spec.grazing_max_deg.to_radians().cos(),
         }
-    }
-}
-
-/// A 16-bit depth image: `depth_scale_m` per count, 0 = no return. Row-major.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct DepthImage {
-    pub width: u32,
-    pub height: u32,
-    pub pixels: Vec<u16>,
-}
-
-impl DepthImage {
-    pub fn at(&self, u: u32, v: u32) -> u16 {
-        self.pixels[(v * self.width + u) as usize]
     }
 }
 
@@ -138,11 +105,8 @@ impl Renderer {
             depth: vec![f32::INFINITY; n],
             incidence: vec![1.0; n],
             primitives: Vec::with_capacity(64),
-            image: DepthImage {
-                width: k.width,
-                height: k.height,
-                pixels: vec![0; n],
-            },
+            image: DepthImage::zeros(k.width, k.height, sensor.depth_scale_m)
+                .expect("validated sensor: non-empty image, positive depth scale"),
             sensor,
             stats: RenderStats::default(),
         }
@@ -150,6 +114,11 @@ impl Renderer {
 
     pub fn sensor(&self) -> &DepthSensor {
         &self.sensor
+    }
+
+    /// The last rendered image.
+    pub fn image(&self) -> &DepthImage {
+        &self.image
     }
 
     pub fn stats(&self) -> RenderStats {
@@ -220,7 +189,7 @@ impl Renderer {
         let noisy = s.noise_a_m > 0.0 || s.noise_b_per_m > 0.0;
         for ((out, &z), &cos) in self
             .image
-            .pixels
+            .pixels_mut()
             .iter_mut()
             .zip(self.depth.iter())
             .zip(self.incidence.iter())
@@ -544,7 +513,7 @@ mod tests {
 
     fn sensor(width: u32, height: u32) -> DepthSensor {
         DepthSensor {
-            intrinsics: Intrinsics::from_fov(width, height, 70.0, 55.0),
+            intrinsics: intrinsics_from_fov(width, height, 70.0, 55.0),
             min_range_m: 0.25,
             max_range_m: 6.0,
             depth_scale_m: 0.001,
@@ -552,6 +521,10 @@ mod tests {
             noise_b_per_m: 0.0,
             min_incidence_cos: 80f64.to_radians().cos(),
         }
+    }
+
+    fn px(image: &DepthImage, u: usize, v: usize) -> u16 {
+        image.pixels()[v * image.width() as usize + u]
     }
 
     /// Brute-force reference: every primitive for every pixel, no culling.
@@ -675,9 +648,9 @@ mod tests {
         let pose = look_at(&Point3::new(0.0, 0.0, 0.0), &Point3::new(0.0, 1.0, 0.0));
         let image = renderer.render::<ChaCha8Rng>(&pose, &scene, None).clone();
         // The centre pixel looks straight at the wall: z = 2.000 m.
-        assert_eq!(image.at(32, 24), 2000);
+        assert_eq!(px(&image, 32, 24), 2000);
         // Off-axis pixels still report z (not ray length): the wall is a plane z = 2.
-        assert_eq!(image.at(0, 0), 2000);
+        assert_eq!(px(&image, 0, 0), 2000);
         // Beyond range: nothing.
         let far = [Body {
             world_from_body: Isometry3::translation(0.0, 7.05, 0.0),
@@ -688,7 +661,7 @@ mod tests {
             ..scene
         };
         let image = renderer.render::<ChaCha8Rng>(&pose, &scene, None);
-        assert!(image.pixels.iter().all(|&p| p == 0));
+        assert!(image.pixels().iter().all(|&p| p == 0));
         assert_eq!(renderer.stats().culled, 1);
     }
 
@@ -707,12 +680,12 @@ mod tests {
         let k = renderer.sensor().intrinsics;
         let slope = |v: f64| (v - k.cy) / k.fy;
         let expected_mm = 300.0 / slope(47.0);
-        assert!((f64::from(image.at(32, 47)) - expected_mm).abs() <= 1.0);
+        assert!((f64::from(px(&image, 32, 47)) - expected_mm).abs() <= 1.0);
         // Row 28 sees the floor about 3 m away (in range) at about 5.6° incidence: a hole.
         assert!(0.3 / slope(28.0) < 6.0 && slope(28.0) < 80f64.to_radians().cos());
-        assert_eq!(image.at(32, 28), 0);
+        assert_eq!(px(&image, 32, 28), 0);
         // Above the horizon: no floor.
-        assert_eq!(image.at(32, 10), 0);
+        assert_eq!(px(&image, 32, 10), 0);
         // A sphere 0.2 m away is closer than the minimum range: zero.
         let near = [Body {
             shape: Shape::Sphere { radius_m: 0.05 },
@@ -724,7 +697,7 @@ mod tests {
             capsules: &[],
         };
         let image = renderer.render::<ChaCha8Rng>(&pose, &scene, None);
-        assert_eq!(image.at(32, 24), 0);
+        assert_eq!(px(image, 32, 24), 0);
     }
 
     #[test]
@@ -756,7 +729,7 @@ mod tests {
             .clone();
         assert_eq!(a, b);
         assert_ne!(a, c);
-        let values: Vec<f64> = a.pixels.iter().map(|&p| f64::from(p) * 0.001).collect();
+        let values: Vec<f64> = a.pixels().iter().map(|&p| f64::from(p) * 0.001).collect();
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
         let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
