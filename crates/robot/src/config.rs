@@ -196,7 +196,7 @@ impl RobotConfig {
         for link in &c.links {
             for capsule in &link.capsules {
                 let finite = capsule.a.iter().chain(&capsule.b).all(|v| v.is_finite());
-                if !finite || !(capsule.radius_m.is_finite() && capsule.radius_m >= 0.0) {
+                if !(finite && capsule.radius_m.is_finite() && capsule.radius_m >= 0.0) {
                     return Err(bad(format!(
                         "collision.links `{}`: capsule needs finite points and a non-negative radius",
                         link.link

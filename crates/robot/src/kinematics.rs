@@ -37,6 +37,42 @@ fn parent_from_link(step: &Step, q: &[f64]) -> Isometry3<f64> {
     }
 }
 
+/// Adds one joint's contribution to its DOF's Jacobian column: for a revolute joint with
+/// axis `z` through `p`, `[z × (p_ref − p); z]`; for a prismatic one, `[z; 0]` (times the mimic
+/// gain). `frame_from_joint` is the joint's child-link pose.
+#[inline]
+fn add_joint_column(
+    out: &mut Matrix6xX<f64>,
+    motion: &Motion,
+    frame_from_joint: &Isometry3<f64>,
+    p_ref: &Vector3<f64>,
+) {
+    let (dof, linear, angular) = match *motion {
+        Motion::Fixed => return,
+        Motion::Revolute { axis, drive } => {
+            let (dof, gain) = drive.dof_and_gain();
+            let z = frame_from_joint.rotation * axis.into_inner() * gain;
+            (
+                dof,
+                z.cross(&(p_ref - frame_from_joint.translation.vector)),
+                z,
+            )
+        }
+        Motion::Prismatic { axis, drive, .. } => {
+            let (dof, gain) = drive.dof_and_gain();
+            let z = frame_from_joint.rotation * axis.into_inner() * gain;
+            (dof, z, Vector3::zeros())
+        }
+    };
+    let mut column = out.column_mut(dof);
+    column[0] += linear.x;
+    column[1] += linear.y;
+    column[2] += linear.z;
+    column[3] += angular.x;
+    column[4] += angular.y;
+    column[5] += angular.z;
+}
+
 impl RobotModel {
     /// The pose of every model link in the base frame, written into `base_from_links`
     /// (length [`RobotModel::num_links`]). Allocation-free.
@@ -152,33 +188,11 @@ impl RobotModel {
         // Accumulate Σ g z (angular rows) and −Σ g z × p_joint (linear rows) on the way down,
         // then add (Σ g z) × p_link once the link's position is known.
         let mut base_from_frame = Isometry3::identity();
+        let origin = Vector3::zeros();
         for &i in path {
             let step = &self.steps[i];
             base_from_frame *= parent_from_link(step, q);
-            match step.motion {
-                Motion::Fixed => {}
-                Motion::Revolute { axis, drive } => {
-                    let (dof, gain) = drive.dof_and_gain();
-                    let z = base_from_frame.rotation * axis.into_inner() * gain;
-                    let p = base_from_frame.translation.vector;
-                    let mut column = out.column_mut(dof);
-                    let linear = -z.cross(&p);
-                    column[0] += linear.x;
-                    column[1] += linear.y;
-                    column[2] += linear.z;
-                    column[3] += z.x;
-                    column[4] += z.y;
-                    column[5] += z.z;
-                }
-                Motion::Prismatic { axis, drive, .. } => {
-                    let (dof, gain) = drive.dof_and_gain();
-                    let z = base_from_frame.rotation * axis.into_inner() * gain;
-                    let mut column = out.column_mut(dof);
-                    column[0] += z.x;
-                    column[1] += z.y;
-                    column[2] += z.z;
-                }
-            }
+            add_joint_column(out, &step.motion, &base_from_frame, &origin);
         }
         let p_link = base_from_frame.translation.vector;
         for mut column in out.column_iter_mut() {
@@ -212,30 +226,7 @@ impl RobotModel {
         out.fill(0.0);
         let p_link = frame_from_links[link].translation.vector;
         for &i in path {
-            match self.steps[i].motion {
-                Motion::Fixed => {}
-                Motion::Revolute { axis, drive } => {
-                    let (dof, gain) = drive.dof_and_gain();
-                    let pose = &frame_from_links[i];
-                    let z = pose.rotation * axis.into_inner() * gain;
-                    let linear = z.cross(&(p_link - pose.translation.vector));
-                    let mut column = out.column_mut(dof);
-                    column[0] += linear.x;
-                    column[1] += linear.y;
-                    column[2] += linear.z;
-                    column[3] += z.x;
-                    column[4] += z.y;
-                    column[5] += z.z;
-                }
-                Motion::Prismatic { axis, drive, .. } => {
-                    let (dof, gain) = drive.dof_and_gain();
-                    let z = frame_from_links[i].rotation * axis.into_inner() * gain;
-                    let mut column = out.column_mut(dof);
-                    column[0] += z.x;
-                    column[1] += z.y;
-                    column[2] += z.z;
-                }
-            }
+            add_joint_column(out, &self.steps[i].motion, &frame_from_links[i], &p_link);
         }
         Ok(())
     }

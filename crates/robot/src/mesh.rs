@@ -165,7 +165,6 @@ fn read_obj(path: &Path) -> Result<Vec<Point3<f64>>, String> {
         single_index: false,
         ignore_points: false,
         ignore_lines: false,
-        ..Default::default()
     };
     // Materials do not matter for the collision shape: never open .mtl files.
     let (models, _materials) = tobj::load_obj_buf(&mut reader, &options, |_| {

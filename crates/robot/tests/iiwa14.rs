@@ -1,27 +1,14 @@
 //! The shipped iiwa 14: forward kinematics against an independent Denavit–Hartenberg chain,
 //! Jacobians against finite differences, the camera frame, limits and self-collision.
 
-use nalgebra::{Isometry3, Matrix4, Matrix6xX, Point3, Vector3, Vector6};
-use sightline_robot::{RobotError, RobotModel, iiwa14};
+#![allow(clippy::unwrap_used)] // test helpers: a failed fixture write is a failed test
 
-/// A small deterministic generator (no external dependency): uniform in [0, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn q(&mut self, model: &RobotModel) -> Vec<f64> {
-        model
-            .joint_limits()
-            .iter()
-            .map(|l| l.lower + (l.upper - l.lower) * self.next())
-            .collect()
-    }
-}
+mod common;
+
+use common::Lcg;
+
+use nalgebra::{Isometry3, Matrix4, Matrix6xX, Point3, Vector3, Vector6};
+use sightline_robot::{RobotError, iiwa14};
 
 /// Standard (distal) DH for the LBR iiwa 14 R820, written from the data sheet offsets:
 /// d = 0.36, 0, 0.42, 0, 0.40, 0, 0.126 m; a = 0; alpha = -90, 90, 90, -90, -90, 90, 0 deg.
@@ -82,11 +69,11 @@ fn fk_agrees_with_an_independent_dh_chain_to_1e_9_m() {
             "flange rotation differs at q = {q:?}"
         );
         // Joint axis i (in the base) is DH z_{i-1}.
-        for i in 0..7 {
+        for (i, frame) in dh.iter().take(7).enumerate() {
             let link = idx(&format!("iiwa_link_{}", i + 1));
             let joint = model.links()[link].joint.as_ref().unwrap();
             let axis = poses[link].rotation * joint.axis.into_inner();
-            let z_dh = dh[i].fixed_view::<3, 1>(0, 2).into_owned();
+            let z_dh = frame.fixed_view::<3, 1>(0, 2).into_owned();
             assert!((axis - z_dh).norm() < 1e-9, "joint {} axis differs", i + 1);
         }
     }

@@ -3,6 +3,12 @@
 //! the ways such files go wrong. The fixtures are written by the tests, in the layouts real
 //! ROS descriptions use (a `*_description` package with `urdf/` and `meshes/`).
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed fixture write is a failed test
+
+mod common;
+
+use common::Lcg;
+
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
 
@@ -184,27 +190,6 @@ fn write_ur_package(root: &Path) -> PathBuf {
     let urdf = pkg.join("urdf/ur5_test.urdf");
     std::fs::write(&urdf, xml).unwrap();
     urdf
-}
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn q(&mut self, model: &RobotModel) -> Vec<f64> {
-        model
-            .joint_limits()
-            .iter()
-            .map(|l| {
-                let (lo, hi) = (l.lower.max(-3.0), l.upper.min(3.0));
-                lo + (hi - lo) * self.next()
-            })
-            .collect()
-    }
 }
 
 fn no_ros_env(mut options: LoadOptions) -> LoadOptions {
@@ -661,8 +646,7 @@ const MIMIC_ON_CHAIN: &str = r#"<?xml version="1.0"?>
 
 #[test]
 fn mimic_joints_on_the_chain_follow_their_leader_in_fk_and_jacobian() {
-    let mut options = LoadOptions::default();
-    options.use_ros_package_path = false;
+    let options = no_ros_env(LoadOptions::default());
     let model = RobotModel::from_urdf_str(MIMIC_ON_CHAIN, "linkage", None, &options).unwrap();
     assert_eq!(
         model.dof_names(),
