@@ -66,6 +66,8 @@ const BLOCK_VOXELS: usize = 512;
 const UNKNOWN: i16 = i16::MIN;
 const LOG_ODDS_SCALE: f32 = 1000.0;
 const NO_BLOCK: u32 = u32::MAX;
+/// A packed voxel key (x | y << 16 | z << 32) that no voxel has.
+const NO_KEY: u64 = u64::MAX;
 
 /// The map's configuration. Every field has a documented default (`MapConfig::default()`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -222,12 +224,12 @@ struct Block {
 }
 
 impl Block {
-    fn new() -> Box<Self> {
-        Box::new(Self {
+    fn new() -> Self {
+        Self {
             log_odds: [UNKNOWN; BLOCK_VOXELS],
             stamp: 0,
             hit: [0; 8],
-        })
+        }
     }
 }
 
@@ -249,7 +251,7 @@ struct Storage {
     dims: [u32; 3],
     block_dims: [u32; 3],
     index: Vec<u32>,
-    blocks: Vec<Box<Block>>,
+    blocks: Vec<Block>,
     block_coords: Vec<[u32; 3]>,
 }
 
@@ -265,7 +267,7 @@ impl Storage {
     fn get(&self, x: u32, y: u32, z: u32) -> Option<(&Block, usize)> {
         let (b, v) = self.slot(x, y, z);
         let pool = self.index[b];
-        (pool != NO_BLOCK).then(|| (&*self.blocks[pool as usize], v))
+        (pool != NO_BLOCK).then(|| (&self.blocks[pool as usize], v))
     }
 
     /// The pool slot of block `(bx, by, bz)`, allocated if need be, its scratch valid for
@@ -279,7 +281,7 @@ impl Storage {
             self.blocks.push(Block::new());
             self.block_coords.push([bx, by, bz]);
         }
-        let block = &mut *self.blocks[pool as usize];
+        let block = &mut self.blocks[pool as usize];
         if block.stamp != stamp {
             block.stamp = stamp;
             block.hit = [0; 8];
@@ -298,7 +300,7 @@ impl Storage {
             self.blocks.push(Block::new());
             self.block_coords.push([x >> 3, y >> 3, z >> 3]);
         }
-        let block = &mut *self.blocks[pool as usize];
+        let block = &mut self.blocks[pool as usize];
         if block.stamp != stamp {
             block.stamp = stamp;
             block.hit = [0; 8];
@@ -382,9 +384,10 @@ struct Scratch {
     hits: Vec<[u16; 3]>,
     /// Per pixel, the depth (m) in front of which pass 2 clears; 0 for none.
     clear_depth: Vec<f32>,
-    column_factor: Vec<f64>,
-    /// Per column, the hit voxel of the pixel above.
-    above: Vec<[u16; 3]>,
+    column_factor: Vec<f32>,
+
+    /// Per column, the packed hit voxel key of the pixel above.
+    above: Vec<u64>,
 }
 
 /// The occupancy map over the workspace box. See the module documentation.
@@ -586,7 +589,7 @@ impl OccupancyMap {
 
     /// Bytes one allocated block costs (voxels, frame scratch bits, pool entry).
     pub const fn bytes_per_block() -> usize {
-        std::mem::size_of::<Block>() + std::mem::size_of::<Box<Block>>() + 12
+        std::mem::size_of::<Block>() + 12
     }
 
     /// Bytes the map's data holds now: the block index and the allocated blocks. This is
@@ -599,8 +602,8 @@ impl OccupancyMap {
     pub fn scratch_bytes(&self) -> usize {
         self.scratch.hits.capacity() * 6
             + self.scratch.clear_depth.capacity() * 4
-            + self.scratch.column_factor.capacity() * 8
-            + self.scratch.above.capacity() * 6
+            + self.scratch.column_factor.capacity() * 4
+            + self.scratch.above.capacity() * 8
     }
 
     /// Applies one hit (`occupied`) or one miss to the voxel `key`, as a ray would. For
@@ -682,6 +685,8 @@ impl OccupancyMap {
     /// Pass 1: back-projects every pixel, drops robot and target points, and collects the
     /// distinct voxels that hold a point (marking them in the blocks' hit bits). Also
     /// writes, per pixel, the depth up to which pass 2 may clear.
+    ///
+    #[inline(never)]
     fn mark_hits(
         &mut self,
         frame: &CameraFrame<'_>,
@@ -693,94 +698,115 @@ impl OccupancyMap {
         let inv_r = self.inv_resolution;
         let rotation = pose.rotation.to_rotation_matrix().into_inner() * inv_r;
         let origin_g = (pose.translation.vector - self.origin_m) * inv_r;
-        let (col_x, col_y, col_z) = (
-            rotation.column(0).into_owned(),
-            rotation.column(1).into_owned(),
-            rotation.column(2).into_owned(),
-        );
         let k = frame.intrinsics;
         let (width, height) = (k.width as usize, k.height as usize);
         let scratch = &mut self.scratch;
         scratch.column_factor.clear();
         scratch
             .column_factor
-            .extend((0..width).map(|u| (u as f64 - k.cx) / k.fx));
+            .extend((0..width).map(|u| ((u as f64 - k.cx) / k.fx) as f32));
         scratch.above.clear();
-        scratch.above.resize(width, [u16::MAX; 3]);
+        scratch.above.resize(width, NO_KEY);
+
         scratch.hits.clear();
         scratch.clear_depth.clear();
         scratch.clear_depth.resize(width * height, 0.0);
 
-        let scale = frame.depth.depth_scale_m_per_unit();
-        let (min_z, max_z) = (frame.range.min_m, frame.range.max_m);
+        let scale = frame.depth.depth_scale_m_per_unit() as f32;
+        let (min_z, max_z) = (frame.range.min_m as f32, frame.range.max_m as f32);
         let invalid_clear = if self.config.clear_invalid_pixels {
-            max_z as f32
+            max_z
         } else {
             0.0
         };
         let dims = self.storage.dims;
-        let dims_f = [f64::from(dims[0]), f64::from(dims[1]), f64::from(dims[2])];
+        let [nx, ny, nz] = [dims[0] as f32, dims[1] as f32, dims[2] as f32];
         let stamp = self.stamp;
         let pixels = frame.depth.pixels();
         let exclusion = ExclusionTest::new(exclusion, &self.origin_m, inv_r);
-        let mut last_hit = [u16::MAX; 3];
+        let screen_all = exclusion.target.is_some();
+        let [amin_x, amin_y, amin_z] = exclusion.aabb_min.map(|v| v as f32).into();
+        let [amax_x, amax_y, amax_z] = exclusion.aabb_max.map(|v| v as f32).into();
+        let [ox, oy, oz] = [origin_g.x as f32, origin_g.y as f32, origin_g.z as f32];
+        let [cxx, cxy, cxz] = [
+            rotation[(0, 0)] as f32,
+            rotation[(1, 0)] as f32,
+            rotation[(2, 0)] as f32,
+        ];
+        let mut last_hit = NO_KEY;
+        let mut measured_count = 0usize;
         for v in 0..height {
-            let row_dir = col_y * ((v as f64 - k.cy) / k.fy) + col_z;
+            let row_factor = (v as f64 - k.cy) / k.fy;
+            let row_dir = rotation.column(1) * row_factor + rotation.column(2);
+            let [rx, ry, rz] = [row_dir.x as f32, row_dir.y as f32, row_dir.z as f32];
             let row = &pixels[v * width..(v + 1) * width];
             let clear_row = &mut scratch.clear_depth[v * width..(v + 1) * width];
-            for (u, (&raw, clear)) in row.iter().zip(clear_row.iter_mut()).enumerate() {
+            for u in 0..width {
+                let raw = row[u];
                 if raw == 0 {
-                    *clear = invalid_clear;
+                    clear_row[u] = invalid_clear;
                     continue;
                 }
-                let z = f64::from(raw) * scale;
+                let z = f32::from(raw) * scale;
                 if z < min_z {
                     continue;
                 }
-                stats.points += 1;
+                measured_count += 1;
                 if z > max_z {
-                    *clear = max_z as f32;
+                    clear_row[u] = max_z;
                     continue;
                 }
-                *clear = z as f32;
-                let g = origin_g + (row_dir + col_x * scratch.column_factor[u]) * z;
-                if !(g.x >= 0.0
-                    && g.y >= 0.0
-                    && g.z >= 0.0
-                    && g.x < dims_f[0]
-                    && g.y < dims_f[1]
-                    && g.z < dims_f[2])
-                {
+                clear_row[u] = z;
+                let f = scratch.column_factor[u];
+                let gx = ox + (rx + cxx * f) * z;
+                let gy = oy + (ry + cxy * f) * z;
+                let gz = oz + (rz + cxz * f) * z;
+                if !(gx >= 0.0 && gy >= 0.0 && gz >= 0.0 && gx < nx && gy < ny && gz < nz) {
                     continue;
                 }
-                if exclusion.excludes(&g) {
-                    stats.points_excluded += 1;
-                    continue;
-                }
-                let key = [g.x as u16, g.y as u16, g.z as u16];
+                let key = u64::from(gx as u16)
+                    | (u64::from(gy as u16) << 16)
+                    | (u64::from(gz as u16) << 32);
                 // Same voxel as the previous pixel or the pixel above: nothing new.
-                if key == last_hit || scratch.above[u] == key {
+                if key == last_hit || key == scratch.above[u] {
                     continue;
+                }
+                let screen = screen_all
+                    || (gx >= amin_x
+                        && gy >= amin_y
+                        && gz >= amin_z
+                        && gx <= amax_x
+                        && gy <= amax_y
+                        && gz <= amax_z);
+                if screen {
+                    let f = f64::from(f);
+                    let g = origin_g + (row_dir + rotation.column(0) * f) * f64::from(z);
+                    if exclusion.excludes(&g) {
+                        stats.points_excluded += 1;
+                        continue;
+                    }
                 }
                 last_hit = key;
                 scratch.above[u] = key;
-                let (block, vi) = self.storage.get_for_frame(
-                    u32::from(key[0]),
-                    u32::from(key[1]),
-                    u32::from(key[2]),
-                    stamp,
-                );
+                let [x, y, z] = [
+                    key as u32 & 0xFFFF,
+                    (key >> 16) as u32 & 0xFFFF,
+                    (key >> 32) as u32,
+                ];
+                let (block, vi) = self.storage.get_for_frame(x, y, z, stamp);
                 if !test_and_set(&mut block.hit, vi) {
-                    scratch.hits.push(key);
+                    scratch.hits.push([x as u16, y as u16, z as u16]);
                 }
             }
         }
+        stats.points += measured_count;
     }
 
     /// Pass 2: every voxel of the grid inside the camera's view is projected into the
     /// image; if its far corner lies in front of the depth measured at its centre's pixel,
     /// the ray through it saw free space and it gets a miss (unless it holds a hit of
     /// this frame).
+    #[inline(never)]
     fn carve_free_space(&mut self, frame: &CameraFrame<'_>, stats: &mut IntegrationStats) {
         let k = frame.intrinsics;
         let (width, height) = (k.width as usize, k.height as usize);
@@ -824,7 +850,11 @@ impl OccupancyMap {
         // the workspace is metres wide and the test has a margin of most of a voxel).
         let camera_from_world = pose.inverse();
         let step = camera_from_world.rotation.to_rotation_matrix().into_inner() * r;
-        let sx = step.column(0).map(|v| v as f32);
+        let [sxx, sxy, sxz] = [
+            step[(0, 0)] as f32,
+            step[(1, 0)] as f32,
+            step[(2, 0)] as f32,
+        ];
         let far_corner = (r * 3f64.sqrt() / 2.0) as f32;
         let (fx, fy) = (k.fx as f32, k.fy as f32);
         // Nearest pixel: index = floor(coordinate + 0.5).
@@ -840,9 +870,34 @@ impl OccupancyMap {
             (hi_cell[1] - 1) >> 3,
             (hi_cell[2] - 1) >> 3,
         ];
+        // Block culling: a block whose bounding sphere lies outside the view frustum (side
+        // planes through the image's outer pixel edges, z > 0, z < max range) is skipped.
+        let planes: Vec<Vector3<f64>> = [
+            Vector3::new(1.0, 0.0, (0.5 + k.cx) / k.fx),
+            Vector3::new(-1.0, 0.0, (width as f64 - 0.5 - k.cx) / k.fx),
+            Vector3::new(0.0, 1.0, (0.5 + k.cy) / k.fy),
+            Vector3::new(0.0, -1.0, (height as f64 - 0.5 - k.cy) / k.fy),
+        ]
+        .iter()
+        .map(|n| n.normalize())
+        .collect();
+        let block_radius = 8.0 * r * 3f64.sqrt() / 2.0;
         for bz in block_lo[2]..=block_hi[2] {
             for by in block_lo[1]..=block_hi[1] {
                 for bx in block_lo[0]..=block_hi[0] {
+                    let block_center = self.origin_m
+                        + Vector3::new(
+                            (f64::from(bx) * 8.0 + 4.0) * r,
+                            (f64::from(by) * 8.0 + 4.0) * r,
+                            (f64::from(bz) * 8.0 + 4.0) * r,
+                        );
+                    let c = camera_from_world * Point3::from(block_center);
+                    if c.z < -block_radius
+                        || c.z > max_z + block_radius
+                        || planes.iter().any(|n| n.dot(&c.coords) < -block_radius)
+                    {
+                        continue;
+                    }
                     let x_range = (bx * 8).max(lo_cell[0])..(bx * 8 + 8).min(hi_cell[0]);
                     let y_range = (by * 8).max(lo_cell[1])..(by * 8 + 8).min(hi_cell[1]);
                     let z_range = (bz * 8).max(lo_cell[2])..(bz * 8 + 8).min(hi_cell[2]);
@@ -857,28 +912,30 @@ impl OccupancyMap {
                                     (f64::from(z) + 0.5) * r,
                                 );
                             let c = camera_from_world * Point3::from(center);
-                            let mut p = Vector3::new(c.x as f32, c.y as f32, c.z as f32);
+                            let (mut px, mut py, mut pz) = (c.x as f32, c.y as f32, c.z as f32);
                             for x in x_range.clone() {
-                                let here = p;
-                                p += sx;
-                                if here.z <= 0.0 {
+                                let (hx, hy, hz) = (px, py, pz);
+                                px += sxx;
+                                py += sxy;
+                                pz += sxz;
+                                if hz <= 0.0 {
                                     continue;
                                 }
                                 checked += 1;
-                                let inv_z = 1.0 / here.z;
-                                let u = fx * here.x * inv_z + cx;
-                                let v = fy * here.y * inv_z + cy;
+                                let inv_z = 1.0 / hz;
+                                let u = fx * hx * inv_z + cx;
+                                let v = fy * hy * inv_z + cy;
                                 if !(u >= 0.0 && v >= 0.0 && u < w_f && v < h_f) {
                                     continue;
                                 }
                                 let depth = clear_depth[v as usize * width + u as usize];
-                                if here.z + far_corner >= depth {
+                                if hz + far_corner >= depth {
                                     continue;
                                 }
                                 let slot = *block_slot.get_or_insert_with(|| {
                                     self.storage.block_slot_for_frame(bx, by, bz, stamp)
                                 });
-                                let block = &mut *self.storage.blocks[slot];
+                                let block = &mut self.storage.blocks[slot];
                                 let vi = ((x & 7) | ((y & 7) << 3) | ((z & 7) << 6)) as usize;
                                 if test(&block.hit, vi) {
                                     continue;

@@ -202,15 +202,22 @@ fn ray_capsule(origin: &Vector3<f64>, dir: &Vector3<f64>, cap: &Capsule) -> Opti
     best.is_finite().then_some(best)
 }
 
-/// Rendering options.
+/// Rendering options. Noise follows a structured-light sensor: depth comes from a
+/// disparity `d = focal_baseline / z` measured with noise and quantised in sub-pixel
+/// steps, so that depth error grows as z² and neighbouring pixels share values, as on
+/// Kinect-class data.
 #[derive(Debug, Clone, Copy)]
 pub struct RenderOptions {
     pub depth_scale_m_per_unit: f64,
     /// Depths beyond this read as invalid (0).
     pub max_depth_m: f64,
-    /// Axial noise standard deviation as `k · z²` (Kinect-like; 0 for none).
-    pub noise_k_per_m: f64,
-    /// Share of pixels that read invalid at random.
+    /// Focal length times baseline, px·m. Default 43.5 (580 px, 7.5 cm).
+    pub focal_baseline_px_m: f64,
+    /// Disparity quantisation step, px (0 for none). Default 1/8.
+    pub disparity_step_px: f64,
+    /// Disparity noise standard deviation, px (0 for none). Default 0.05.
+    pub disparity_noise_px: f64,
+    /// Share of pixels that read invalid at random. Default 1 %.
     pub dropout: f64,
     /// Seed of the noise.
     pub seed: u64,
@@ -221,9 +228,23 @@ impl Default for RenderOptions {
         Self {
             depth_scale_m_per_unit: 0.001,
             max_depth_m: 6.0,
-            noise_k_per_m: 0.0015,
+            focal_baseline_px_m: 43.5,
+            disparity_step_px: 0.125,
+            disparity_noise_px: 0.05,
             dropout: 0.01,
             seed: 1,
+        }
+    }
+}
+
+impl RenderOptions {
+    /// Exact depths: no noise, no quantisation, no dropout.
+    pub fn exact() -> Self {
+        Self {
+            disparity_step_px: 0.0,
+            disparity_noise_px: 0.0,
+            dropout: 0.0,
+            ..Self::default()
         }
     }
 }
@@ -278,9 +299,18 @@ pub fn render(
             if hash01(seed) < options.dropout {
                 continue;
             }
-            // Sum of two uniforms: a cheap bell-shaped noise with the given sigma.
+            // Sum of two uniforms: a cheap bell-shaped noise of unit sigma.
             let n = (hash01(seed ^ 0xabcd) + hash01(seed ^ 0x1234) - 1.0) * 2.449_489_7;
-            let z = t + n * options.noise_k_per_m * t * t;
+            let fb = options.focal_baseline_px_m;
+            let mut disparity = fb / t + n * options.disparity_noise_px;
+            if options.disparity_step_px > 0.0 {
+                disparity =
+                    (disparity / options.disparity_step_px).round() * options.disparity_step_px;
+            }
+            if disparity <= 0.0 {
+                continue;
+            }
+            let z = fb / disparity;
             let raw = (z / options.depth_scale_m_per_unit).round();
             if raw >= 1.0 && raw <= f64::from(u16::MAX) {
                 pixels[index] = raw as u16;

@@ -1,6 +1,8 @@
 //! Round trips of every codec on random and structured depth images, and the decoders'
 //! refusal of truncated, inflated and garbage payloads.
 
+#![allow(clippy::unwrap_used)] // test helpers: a panic is a failed test
+
 use proptest::prelude::*;
 use sightline_perception::synthetic::{self, RenderOptions};
 use sightline_perception::{DepthCodec, DepthDecoder, DepthEncoder};

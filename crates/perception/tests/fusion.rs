@@ -1,6 +1,8 @@
 //! Fusion into the occupancy map: obstacles kept while seen and forgotten after they move,
 //! robot and target points kept out, unknown space kept unknown, several cameras fused.
 
+#![allow(clippy::unwrap_used)] // test helpers: a panic is a failed test
+
 use nalgebra::{Isometry3, Point3};
 use sightline_perception::synthetic::{self, Aabb, RenderOptions, Scene};
 use sightline_perception::{

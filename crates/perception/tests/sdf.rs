@@ -1,5 +1,7 @@
 //! The signed distance field against brute force over the occupied cells.
 
+#![allow(clippy::unwrap_used)] // test helpers: a panic is a failed test
+
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -31,52 +31,77 @@ pub fn max_encoded_len(pixel_count: usize) -> usize {
     nibbles.div_ceil(8).saturating_mul(4)
 }
 
-/// Packs nibbles into 32-bit words, first nibble in the top bits.
+/// Packs nibbles into 32-bit words, first nibble in the top bits. Bits gather in a 64-bit
+/// accumulator and leave a word at a time.
 struct NibbleWriter<'a> {
     out: &'a mut Vec<u8>,
-    word: u32,
-    nibbles_in_word: u32,
+    acc: u64,
+    /// Valid low bits in `acc` (always < 32 between calls).
+    bits: u32,
 }
 
 impl<'a> NibbleWriter<'a> {
     fn new(out: &'a mut Vec<u8>) -> Self {
         Self {
             out,
-            word: 0,
-            nibbles_in_word: 0,
+            acc: 0,
+            bits: 0,
         }
     }
 
+    /// Appends the `count` low bits of `code` (at most 32), first bit highest.
     #[inline(always)]
-    fn put_nibble(&mut self, nibble: u32) {
-        self.word = (self.word << 4) | nibble;
-        self.nibbles_in_word += 1;
-        if self.nibbles_in_word == 8 {
-            self.out.extend_from_slice(&self.word.to_le_bytes());
-            self.word = 0;
-            self.nibbles_in_word = 0;
+    fn put_bits(&mut self, code: u64, count: u32) {
+        self.acc = (self.acc << count) | code;
+        self.bits += count;
+        if self.bits >= 32 {
+            self.bits -= 32;
+            let word = (self.acc >> self.bits) as u32;
+            self.out.extend_from_slice(&word.to_le_bytes());
         }
     }
 
+    /// The variable-length code of `value`: 3 bits a nibble, lowest first, top bit set on
+    /// every nibble but the last.
     #[inline(always)]
-    fn put_vle(&mut self, mut value: u32) {
+    fn put_vle(&mut self, value: u32) {
+        if value < 8 {
+            self.put_bits(u64::from(value), 4);
+            return;
+        }
+        if value < 64 {
+            // Two nibbles: low three bits (with "more"), then the next three.
+            self.put_bits(u64::from(((value & 0x7) | 0x8) << 4 | (value >> 3)), 8);
+            return;
+        }
+        let mut rest = value;
+        let mut code: u64 = 0;
+        let mut count = 0u32;
         loop {
-            let mut nibble = value & 0x7;
-            value >>= 3;
-            if value != 0 {
+            let mut nibble = u64::from(rest & 0x7);
+            rest >>= 3;
+            if rest != 0 {
                 nibble |= 0x8;
             }
-            self.put_nibble(nibble);
-            if value == 0 {
+            code = (code << 4) | nibble;
+            count += 4;
+            if rest == 0 {
                 break;
             }
         }
+        // At most 11 nibbles (44 bits): split so that each put is at most 32 bits.
+        if count > 32 {
+            self.put_bits(code >> 32, count - 32);
+            self.put_bits(code & 0xFFFF_FFFF, 32);
+        } else {
+            self.put_bits(code, count);
+        }
     }
 
-    fn finish(mut self) {
-        if self.nibbles_in_word > 0 {
-            self.word <<= 4 * (8 - self.nibbles_in_word);
-            self.out.extend_from_slice(&self.word.to_le_bytes());
+    fn finish(self) {
+        if self.bits > 0 {
+            let word = (self.acc << (32 - self.bits)) as u32;
+            self.out.extend_from_slice(&word.to_le_bytes());
         }
     }
 }
@@ -142,11 +167,13 @@ impl WordSource for SliceWords<'_> {
     }
 }
 
-/// Reads nibbles from a word source, first nibble in a word's top bits.
+/// Reads nibbles from a word source, first nibble in a word's top bits. Words are pulled
+/// into a 64-bit accumulator (valid bits at the top), so most nibbles cost a shift.
 struct NibbleReader<'a, S: WordSource> {
     source: &'a mut S,
-    word: u32,
-    nibbles_left: u32,
+    acc: u64,
+    /// Valid bits at the top of `acc`.
+    bits: u32,
 }
 
 const VLE_TOO_LONG: CodecError = CodecError::Malformed {
@@ -154,22 +181,42 @@ const VLE_TOO_LONG: CodecError = CodecError::Malformed {
     reason: "variable-length integer longer than 32 bits",
 };
 
+const VALUE_TOO_LONG: CodecError = CodecError::Malformed {
+    codec: "rvl",
+    reason: "pixel delta longer than 17 bits",
+};
+
 impl<S: WordSource> NibbleReader<'_, S> {
+    /// Tops the accumulator up to more than 32 bits while the source has words.
     #[inline(always)]
-    fn next_nibble(&mut self) -> Result<u32, CodecError> {
-        if self.nibbles_left == 0 {
-            self.word = self
-                .source
-                .next_word()?
-                .ok_or(CodecError::Truncated { codec: "rvl" })?;
-            self.nibbles_left = 8;
+    fn refill(&mut self) -> Result<(), CodecError> {
+        while self.bits <= 32 {
+            match self.source.next_word()? {
+                Some(word) => {
+                    self.acc |= u64::from(word) << (32 - self.bits);
+                    self.bits += 32;
+                }
+                None => break,
+            }
         }
-        self.nibbles_left -= 1;
-        Ok((self.word >> (4 * self.nibbles_left)) & 0xF)
+        Ok(())
     }
 
-    /// A variable-length integer of at most 32 bits (11 nibbles).
     #[inline(always)]
+    fn next_nibble(&mut self) -> Result<u32, CodecError> {
+        if self.bits < 4 {
+            self.refill()?;
+            if self.bits < 4 {
+                return Err(CodecError::Truncated { codec: "rvl" });
+            }
+        }
+        let nibble = (self.acc >> 60) as u32;
+        self.acc <<= 4;
+        self.bits -= 4;
+        Ok(nibble)
+    }
+
+    /// A variable-length integer of at most 32 bits (11 nibbles), every nibble checked.
     fn next_vle(&mut self) -> Result<u32, CodecError> {
         let mut value: u64 = 0;
         let mut shift = 0u32;
@@ -187,14 +234,49 @@ impl<S: WordSource> NibbleReader<'_, S> {
         u32::try_from(value).map_err(|_| VLE_TOO_LONG)
     }
 
-    /// Succeeds when nothing but zero padding is left.
+    /// A pixel's zig-zag delta: at most 6 nibbles (18 bits hold the 17-bit zig-zag range).
+    #[inline(always)]
+    fn next_value(&mut self) -> Result<u32, CodecError> {
+        if self.bits <= 32 {
+            self.refill()?;
+        }
+        if self.bits < 24 {
+            // Near the end of the stream: the checked path.
+            let value = self.next_vle()?;
+            return if value >= 1 << 18 {
+                Err(VALUE_TOO_LONG)
+            } else {
+                Ok(value)
+            };
+        }
+        let first = (self.acc >> 60) as u32;
+        if first & 0x8 == 0 {
+            self.acc <<= 4;
+            self.bits -= 4;
+            return Ok(first);
+        }
+        let second = ((self.acc >> 56) & 0xF) as u32;
+        if second & 0x8 == 0 {
+            self.acc <<= 8;
+            self.bits -= 8;
+            return Ok((first & 0x7) | (second << 3));
+        }
+        let mut value = 0u32;
+        for i in 0..6 {
+            let nibble = (self.acc >> 60) as u32;
+            self.acc <<= 4;
+            self.bits -= 4;
+            value |= (nibble & 0x7) << (3 * i);
+            if nibble & 0x8 == 0 {
+                return Ok(value);
+            }
+        }
+        Err(VALUE_TOO_LONG)
+    }
+
+    /// Succeeds when nothing but the zero padding of the last word is left.
     fn finish(self) -> Result<(), CodecError> {
-        let padding_mask = if self.nibbles_left == 0 {
-            0
-        } else {
-            (1u32 << (4 * self.nibbles_left)) - 1
-        };
-        if self.word & padding_mask != 0 {
+        if self.bits >= 32 || self.acc != 0 {
             return Err(CodecError::Inflated { codec: "rvl" });
         }
         self.source.finish()
@@ -222,8 +304,8 @@ pub(crate) fn decode_from<S: WordSource>(
 ) -> Result<(), CodecError> {
     let mut reader = NibbleReader {
         source,
-        word: 0,
-        nibbles_left: 0,
+        acc: 0,
+        bits: 0,
     };
     let n = out.len();
     let mut previous: i32 = 0;
@@ -252,7 +334,7 @@ pub(crate) fn decode_from<S: WordSource>(
             });
         }
         for slot in &mut out[i..i + valid] {
-            let current = previous + unzigzag(reader.next_vle()?);
+            let current = previous + unzigzag(reader.next_value()?);
             if !(1..=i32::from(u16::MAX)).contains(&current) {
                 return Err(CodecError::Malformed {
                     codec: "rvl",
