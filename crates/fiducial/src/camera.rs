@@ -89,7 +89,11 @@ impl CameraIntrinsics {
         };
         for (field, side) in [("width_px", self.width_px), ("height_px", self.height_px)] {
             if side == 0 || side > MAX_IMAGE_SIDE_PX {
-                return Err(bad(field, f64::from(side), "image side must be 1 to 32768 px"));
+                return Err(bad(
+                    field,
+                    f64::from(side),
+                    "image side must be 1 to 32768 px",
+                ));
             }
         }
         for (field, value) in [("fx_px", self.fx_px), ("fy_px", self.fy_px)] {
@@ -155,15 +159,18 @@ mod tests {
             (500.0, 500.0, 320.0, 1e7),
         ] {
             let error = CameraIntrinsics::new(fx, fy, cx, cy, 640, 480).unwrap_err();
-            assert!(matches!(error, FiducialError::BadIntrinsics { .. }), "{error}");
+            assert!(
+                matches!(error, FiducialError::BadIntrinsics { .. }),
+                "{error}"
+            );
         }
         assert!(CameraIntrinsics::new(500.0, 500.0, 320.0, 240.0, 0, 480).is_err());
     }
 
     #[test]
     fn projection_round_trips_through_normalisation() {
-        let camera = CameraIntrinsics::from_fov(640, 480, 70f64.to_radians(), 55f64.to_radians())
-            .unwrap();
+        let camera =
+            CameraIntrinsics::from_fov(640, 480, 70f64.to_radians(), 55f64.to_radians()).unwrap();
         let p = Point3::new(0.1, -0.05, 1.3);
         let pixel = camera.project(&p).unwrap();
         let n = camera.normalize(&pixel);

@@ -26,6 +26,17 @@ pub struct DetectorConfig {
     pub min_decision_margin: f32,
     /// Worker threads inside the C library (default 1).
     pub threads: u8,
+    /// Image regions whose local grey range is below this are not searched for quads
+    /// (AprilTag's `min_white_black_diff`; default 20, the library's 5). Sensor noise of a
+    /// few grey levels otherwise makes thousands of false segments and costs tens of
+    /// milliseconds; a tag's own black/white contrast is far above it.
+    pub min_white_black_difference: u8,
+    /// AprilTag's deglitching of the thresholded image, for very noisy images (default false).
+    pub deglitch: bool,
+    /// Rounds of Sightline's own sub-pixel corner refinement after the library's (default
+    /// 2; 0 keeps the library's corners): each border edge is re-found along its normal in
+    /// the full image and the fitted lines are intersected.
+    pub corner_refinement_rounds: u32,
 }
 
 impl Default for DetectorConfig {
@@ -39,6 +50,9 @@ impl Default for DetectorConfig {
             max_bits_corrected: 2,
             min_decision_margin: 15.0,
             threads: 1,
+            min_white_black_difference: 20,
+            deglitch: false,
+            corner_refinement_rounds: 2,
         }
     }
 }
@@ -54,10 +68,18 @@ impl DetectorConfig {
             return Err(bad("decimation", self.decimation.into(), "must be 1 to 8"));
         }
         if !(self.blur_sigma_px.is_finite() && (0.0..=10.0).contains(&self.blur_sigma_px)) {
-            return Err(bad("blur_sigma_px", self.blur_sigma_px.into(), "must be 0 to 10"));
+            return Err(bad(
+                "blur_sigma_px",
+                self.blur_sigma_px.into(),
+                "must be 0 to 10",
+            ));
         }
         if !(self.decode_sharpening.is_finite() && (0.0..=10.0).contains(&self.decode_sharpening)) {
-            return Err(bad("decode_sharpening", self.decode_sharpening, "must be 0 to 10"));
+            return Err(bad(
+                "decode_sharpening",
+                self.decode_sharpening,
+                "must be 0 to 10",
+            ));
         }
         if self.max_bits_corrected > 3 {
             return Err(bad(
@@ -67,7 +89,18 @@ impl DetectorConfig {
             ));
         }
         if !self.min_decision_margin.is_finite() {
-            return Err(bad("min_decision_margin", self.min_decision_margin.into(), "not finite"));
+            return Err(bad(
+                "min_decision_margin",
+                self.min_decision_margin.into(),
+                "not finite",
+            ));
+        }
+        if self.corner_refinement_rounds > 10 {
+            return Err(bad(
+                "corner_refinement_rounds",
+                self.corner_refinement_rounds.into(),
+                "must be 0 to 10",
+            ));
         }
         if self.threads == 0 {
             return Err(bad("threads", 0.0, "must be at least 1"));
@@ -98,8 +131,8 @@ pub struct TagDetection {
 /// its own y-down convention) is ours: top-left, top-right, bottom-right, bottom-left.
 const C_CORNER_FOR_OURS: [usize; 4] = [3, 2, 1, 0];
 
-/// The C library reports positions half a pixel off the integer-centre convention.
-const C_PIXEL_OFFSET: f64 = 0.0;
+/// The C library puts pixel centres at half-integer coordinates; ours are at integers.
+const C_PIXEL_OFFSET: f64 = -0.5;
 
 /// An AprilTag detector. It keeps its image buffer between frames. It is not `Send`
 /// (the C detector is not): build one in the thread that uses it.
@@ -111,7 +144,9 @@ pub struct Detector {
 
 impl std::fmt::Debug for Detector {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Detector").field("config", &self.config).finish()
+        f.debug_struct("Detector")
+            .field("config", &self.config)
+            .finish()
     }
 }
 
@@ -132,6 +167,18 @@ impl Detector {
         inner.set_sigma(config.blur_sigma_px);
         inner.set_refine_edges(config.refine_edges);
         inner.set_shapening(config.decode_sharpening);
+        // The library's defaults, but for the grey-range threshold and deglitching.
+        inner.set_thresholds(apriltag::detector::QuadThresholds {
+            min_cluster_pixels: 5,
+            max_maxima_number: 10,
+            min_angle: measurements::Angle::from_degrees(10.0),
+            // apriltag 0.4 passes this value through as the *cosine* of the critical angle
+            // (`cos_critical_rad`), so it is given as cos(10°).
+            min_opposite_angle: measurements::Angle::from_radians(10f64.to_radians().cos()),
+            max_mse: noisy_float::types::R32::new(10.0),
+            min_white_black_diff: config.min_white_black_difference,
+            deglitch: config.deglitch,
+        });
         Ok(Self {
             config,
             inner,
@@ -178,10 +225,19 @@ impl Detector {
             .filter(|d| d.decision_margin() >= self.config.min_decision_margin)
             .filter_map(|d| {
                 let c = d.corners();
-                let corners_px = C_CORNER_FOR_OURS
-                    .map(|k| [c[k][0] + C_PIXEL_OFFSET, c[k][1] + C_PIXEL_OFFSET]);
+                let mut corners_px =
+                    C_CORNER_FOR_OURS.map(|k| [c[k][0] + C_PIXEL_OFFSET, c[k][1] + C_PIXEL_OFFSET]);
+                crate::refine::refine_corners(
+                    image,
+                    &mut corners_px,
+                    self.config.corner_refinement_rounds,
+                );
                 let centre = d.center();
-                let all_finite = corners_px.iter().flatten().chain(centre.iter()).all(|v| v.is_finite());
+                let all_finite = corners_px
+                    .iter()
+                    .flatten()
+                    .chain(centre.iter())
+                    .all(|v| v.is_finite());
                 all_finite.then(|| TagDetection {
                     family: self.config.family,
                     id: d.id() as u32,

@@ -20,10 +20,7 @@ pub enum FiducialError {
         "unsupported PNG pixel format: {color} at {bits_per_sample} bits per sample \
          (want 8-bit grayscale, RGB or RGBA)"
     )]
-    UnsupportedPixelFormat {
-        color: String,
-        bits_per_sample: u8,
-    },
+    UnsupportedPixelFormat { color: String, bits_per_sample: u8 },
     /// Width or height is zero, or the pixel buffer does not match them.
     #[error("bad image size {width}x{height} with {pixels} pixels: {reason}")]
     BadImageSize {

@@ -96,10 +96,12 @@ impl GrayImage {
                 bits_per_sample: depth as u8,
             });
         }
-        let size = reader.output_buffer_size().ok_or_else(|| FiducialError::Png {
-            context: context.to_owned(),
-            message: "image too large".to_owned(),
-        })?;
+        let size = reader
+            .output_buffer_size()
+            .ok_or_else(|| FiducialError::Png {
+                context: context.to_owned(),
+                message: "image too large".to_owned(),
+            })?;
         let mut buffer = vec![0; size];
         let frame = reader.next_frame(&mut buffer).map_err(png_error)?;
         let (width, height) = (frame.width, frame.height);
@@ -212,7 +214,13 @@ mod tests {
         writer.finish().unwrap();
         let error = GrayImage::decode_png(&bytes, "deep").unwrap_err();
         assert!(
-            matches!(error, FiducialError::UnsupportedPixelFormat { bits_per_sample: 16, .. }),
+            matches!(
+                error,
+                FiducialError::UnsupportedPixelFormat {
+                    bits_per_sample: 16,
+                    ..
+                }
+            ),
             "{error}"
         );
 

@@ -22,6 +22,7 @@ mod error;
 mod family;
 mod image;
 mod pose;
+mod refine;
 mod render;
 mod target;
 mod target_detector;
@@ -32,7 +33,7 @@ pub use error::FiducialError;
 pub use family::{TagCells, TagFamily};
 pub use image::GrayImage;
 pub use pose::{
-    PoseConfig, PoseSolution, TagPose, estimate_tag_pose, refine_pose, rms_error_px,
+    PoseConfig, PoseSolution, TagPose, estimate_tag_pose, facing_camera, refine_pose, rms_error_px,
     tag_corners_in_tag,
 };
 pub use render::{

@@ -47,13 +47,25 @@ impl PoseConfig {
             reason,
         };
         if !(self.ambiguity_ratio.is_finite() && self.ambiguity_ratio >= 1.0) {
-            return Err(bad("ambiguity_ratio", self.ambiguity_ratio, "must be at least 1"));
+            return Err(bad(
+                "ambiguity_ratio",
+                self.ambiguity_ratio,
+                "must be at least 1",
+            ));
         }
         if !(self.ambiguity_floor_px.is_finite() && self.ambiguity_floor_px >= 0.0) {
-            return Err(bad("ambiguity_floor_px", self.ambiguity_floor_px, "must be >= 0"));
+            return Err(bad(
+                "ambiguity_floor_px",
+                self.ambiguity_floor_px,
+                "must be >= 0",
+            ));
         }
         if !(self.max_tag_error_px.is_finite() && self.max_tag_error_px > 0.0) {
-            return Err(bad("max_tag_error_px", self.max_tag_error_px, "must be > 0"));
+            return Err(bad(
+                "max_tag_error_px",
+                self.max_tag_error_px,
+                "must be > 0",
+            ));
         }
         if self.max_iterations == 0 || self.max_iterations > 1000 {
             return Err(bad(
@@ -136,7 +148,9 @@ pub fn estimate_tag_pose(
     let pixels = corners_px.map(Vector2::from);
     let mut solutions: Vec<PoseSolution> = ippe(camera, &model, &pixels)?
         .into_iter()
-        .filter_map(|initial| refine_pose(camera, &model, &pixels, &initial, config.max_iterations).ok())
+        .filter_map(|initial| {
+            refine_pose(camera, &model, &pixels, &initial, config.max_iterations).ok()
+        })
         .filter(|(pose, _)| faces_camera(pose))
         .map(|(camera_from_tag, reprojection_error_px)| PoseSolution {
             camera_from_tag,
@@ -182,8 +196,44 @@ pub fn estimate_tag_pose(
     })
 }
 
+/// A pose for an object at `position_in_camera` whose z axis points back at the camera,
+/// then tilted `off_axis_rad` away from the line of sight (about an axis across it at
+/// `tilt_direction_rad` around the line of sight), and turned `in_plane_rad` about its own
+/// z axis. Zero angles give an upright tag squarely facing the camera. For tests, benches
+/// and simulations that place tags by viewing angle.
+pub fn facing_camera(
+    position_in_camera: &Vector3<f64>,
+    off_axis_rad: f64,
+    tilt_direction_rad: f64,
+    in_plane_rad: f64,
+) -> Isometry3<f64> {
+    let line_of_sight = position_in_camera
+        .try_normalize(1e-12)
+        .unwrap_or_else(Vector3::z);
+    // Upright and facing: z back along the line of sight, y as close to camera "up" (-y).
+    let z = -line_of_sight;
+    let up = -Vector3::y();
+    let y = (up - z * up.dot(&z))
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vector3::x);
+    let x = y.cross(&z);
+    let facing = UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));
+    let across = (x * tilt_direction_rad.cos() + y * tilt_direction_rad.sin()).normalize();
+    let tilt =
+        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(across), off_axis_rad);
+    let spin = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), in_plane_rad);
+    Isometry3::from_parts(
+        Translation3::from(*position_in_camera),
+        tilt * facing * spin,
+    )
+}
+
 fn check_pose_finite(pose: &Isometry3<f64>, field: &'static str) -> Result<(), FiducialError> {
-    let values = pose.translation.vector.iter().chain(pose.rotation.coords.iter());
+    let values = pose
+        .translation
+        .vector
+        .iter()
+        .chain(pose.rotation.coords.iter());
     for &value in values {
         if !value.is_finite() {
             return Err(FiducialError::BadValue {
@@ -218,8 +268,32 @@ fn ippe(
     let mut rhs = SVector::<f64, 8>::zeros();
     for (i, (m, x)) in model.iter().zip(&normalised).enumerate() {
         let (u, v) = (m.x, m.y);
-        a.set_row(2 * i, &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[u, v, 1.0, 0.0, 0.0, 0.0, -x.x * u, -x.x * v]));
-        a.set_row(2 * i + 1, &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[0.0, 0.0, 0.0, u, v, 1.0, -x.y * u, -x.y * v]));
+        a.set_row(
+            2 * i,
+            &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[
+                u,
+                v,
+                1.0,
+                0.0,
+                0.0,
+                0.0,
+                -x.x * u,
+                -x.x * v,
+            ]),
+        );
+        a.set_row(
+            2 * i + 1,
+            &nalgebra::RowSVector::<f64, 8>::from_row_slice(&[
+                0.0,
+                0.0,
+                0.0,
+                u,
+                v,
+                1.0,
+                -x.y * u,
+                -x.y * v,
+            ]),
+        );
         rhs[2 * i] = x.x;
         rhs[2 * i + 1] = x.y;
     }
@@ -263,11 +337,15 @@ fn ippe(
         let c3 = c1.cross(&c2);
         let local = Matrix3::from_columns(&[c1, c2, c3]);
         let rotation = UnitQuaternion::from_matrix(&(m * local));
-        let translation = translation_given_rotation(&rotation, model, &normalised)
-            .ok_or(FiducialError::NoPose {
+        let translation = translation_given_rotation(&rotation, model, &normalised).ok_or(
+            FiducialError::NoPose {
                 reason: "degenerate corners (no translation)",
-            })?;
-        out.push(Isometry3::from_parts(Translation3::from(translation), rotation));
+            },
+        )?;
+        out.push(Isometry3::from_parts(
+            Translation3::from(translation),
+            rotation,
+        ));
     }
     Ok(out)
 }
@@ -355,7 +433,9 @@ pub fn refine_pose(
                 -fy * p.y * inv_z * inv_z,
             );
             let mut d_point = SMatrix::<f64, 3, 6>::zeros();
-            d_point.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+            d_point
+                .fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&Matrix3::identity());
             d_point
                 .fixed_view_mut::<3, 3>(0, 3)
                 .copy_from(&(-p.coords.cross_matrix()));
@@ -380,11 +460,13 @@ pub fn refine_pose(
             let candidate = step * pose;
             let candidate_cost = rms_error_px(camera, points, pixels, &candidate);
             if candidate_cost.is_finite() && candidate_cost <= cost {
-                let small = delta.norm() < 1e-12;
+                // Converged when the step or the gain is negligible.
+                let negligible =
+                    delta.norm() < 1e-10 || cost - candidate_cost < 1e-9 * cost + 1e-12;
                 pose = candidate;
                 cost = candidate_cost;
                 lambda = (lambda * 0.1).max(1e-9);
-                improved = !small;
+                improved = !negligible;
                 break;
             }
             lambda *= 10.0;
@@ -424,9 +506,13 @@ mod tests {
     fn exact_corners_give_the_exact_pose_and_the_mirror_as_alternative() {
         let truth = looking_at(Vector3::new(0.1, -0.05, 0.8), 0.3, -0.5, 0.2);
         let corners = project_corners(&truth, 0.16);
-        let pose = estimate_tag_pose(&camera(), &corners, 0.16, None, &PoseConfig::default())
-            .unwrap();
-        assert!(pose.reprojection_error_px < 1e-6, "{}", pose.reprojection_error_px);
+        let pose =
+            estimate_tag_pose(&camera(), &corners, 0.16, None, &PoseConfig::default()).unwrap();
+        assert!(
+            pose.reprojection_error_px < 1e-6,
+            "{}",
+            pose.reprojection_error_px
+        );
         assert!((pose.camera_from_tag.translation.vector - truth.translation.vector).norm() < 1e-6);
         assert!(pose.camera_from_tag.rotation.angle_to(&truth.rotation) < 1e-6);
         let alt = pose.alternative.expect("a second solution");
@@ -451,7 +537,8 @@ mod tests {
     #[test]
     fn bad_corners_are_errors_not_panics() {
         let config = PoseConfig::default();
-        let mut corners = project_corners(&looking_at(Vector3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0), 0.1);
+        let mut corners =
+            project_corners(&looking_at(Vector3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0), 0.1);
         corners[2][1] = f64::NAN;
         assert!(estimate_tag_pose(&camera(), &corners, 0.1, None, &config).is_err());
         let collapsed = [[100.0, 100.0]; 4];

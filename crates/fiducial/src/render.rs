@@ -31,7 +31,8 @@ pub struct RenderOptions {
     pub noise_sigma_levels: f64,
     /// Add the noise to the whole image (default true) or only to the rendered region.
     pub noise_whole_image: bool,
-    /// Samples per pixel side on pixels a cell edge crosses (default 4, i.e. 16 samples).
+    /// Pixels that one cell edge crosses get their exact area split; pixels holding a
+    /// cell corner are sampled this many times per side on a sheared grid (default 8).
     pub supersampling: u32,
     /// Poses sampled over the exposure when the target moves (default 8).
     pub motion_samples: u32,
@@ -80,7 +81,7 @@ impl Default for RenderOptions {
             blur_sigma_px: 0.6,
             noise_sigma_levels: 2.0,
             noise_whole_image: true,
-            supersampling: 4,
+            supersampling: 8,
             motion_samples: 8,
             seed: 0,
         }
@@ -133,13 +134,25 @@ impl RenderOptions {
         }
         let d = Vector3::from(l.direction_in_camera);
         if !(d.iter().all(|v| v.is_finite()) && d.norm() > 1e-9) {
-            return Err(bad("lighting.direction_in_camera", d.norm(), "must be non-zero"));
+            return Err(bad(
+                "lighting.direction_in_camera",
+                d.norm(),
+                "must be non-zero",
+            ));
         }
         if !(1..=16).contains(&self.supersampling) {
-            return Err(bad("supersampling", self.supersampling.into(), "must be 1 to 16"));
+            return Err(bad(
+                "supersampling",
+                self.supersampling.into(),
+                "must be 1 to 16",
+            ));
         }
         if !(1..=64).contains(&self.motion_samples) {
-            return Err(bad("motion_samples", self.motion_samples.into(), "must be 1 to 64"));
+            return Err(bad(
+                "motion_samples",
+                self.motion_samples.into(),
+                "must be 1 to 64",
+            ));
         }
         Ok(())
     }
@@ -221,18 +234,25 @@ pub fn draw_target(
         });
     }
     let n_pixels = image.pixels().len();
-    if let Some(o) = occluders {
-        if o.depth_m.len() != n_pixels {
-            return Err(FiducialError::BadImageSize {
-                width: image.width(),
-                height: image.height(),
-                pixels: o.depth_m.len(),
-                reason: "occluder depth has a different size from the image",
-            });
-        }
+    if let Some(o) = occluders
+        && o.depth_m.len() != n_pixels
+    {
+        return Err(FiducialError::BadImageSize {
+            width: image.width(),
+            height: image.height(),
+            pixels: o.depth_m.len(),
+            reason: "occluder depth has a different size from the image",
+        });
     }
-    for pose in std::iter::once(&exposure.camera_from_target).chain(&exposure.camera_from_target_at_end) {
-        let finite = pose.translation.vector.iter().chain(pose.rotation.coords.iter()).all(|v| v.is_finite());
+    for pose in
+        std::iter::once(&exposure.camera_from_target).chain(&exposure.camera_from_target_at_end)
+    {
+        let finite = pose
+            .translation
+            .vector
+            .iter()
+            .chain(pose.rotation.coords.iter())
+            .all(|v| v.is_finite());
         if !finite {
             return Err(FiducialError::BadValue {
                 field: "camera_from_target",
@@ -261,7 +281,9 @@ pub fn draw_target(
         let mut faces = Vec::new();
         for placement in &layout.tags {
             let camera_from_tag = pose * placement.target_from_tag()?;
-            if let Some(face) = Face::new(camera, layout.family, placement, &camera_from_tag, options)? {
+            if let Some(face) =
+                Face::new(camera, layout.family, placement, &camera_from_tag, options)?
+            {
                 region = Some(match region {
                     Some(r) => r.union(&face.bounds),
                     None => face.bounds,
@@ -280,7 +302,9 @@ pub fn draw_target(
         return Ok(());
     };
     let margin = (3.0 * options.blur_sigma_px).ceil() as i64 + 1;
-    let region = bounds.expand(margin).clip(camera.width_px, camera.height_px);
+    let region = bounds
+        .expand(margin)
+        .clip(camera.width_px, camera.height_px);
     let Some(region) = region else {
         return Ok(());
     };
@@ -318,7 +342,7 @@ pub fn draw_target(
     for y in 0..rh {
         let dst = (region.y0 as usize + y) * width + region.x0 as usize;
         for x in 0..rw {
-            pixels[dst + x] = accumulated[y * rw + x].round().clamp(0.0, 255.0) as u8;
+            pixels[dst + x] = (accumulated[y * rw + x] + 0.5).clamp(0.0, 255.0) as u8;
         }
     }
     if options.noise_sigma_levels > 0.0 && options.noise_whole_image {
@@ -396,9 +420,8 @@ struct Face {
     plane_from_pixel: Matrix3<f64>,
     /// The panel's extent in cells, around the printed tag: `-pad..cells+pad`.
     pad_cells: f64,
-    /// The face's grey levels for white and black, before the image gradient.
-    white_level: f64,
-    black_level: f64,
+    /// The grey level of each label (see [`Face::label`]), before the image gradient.
+    levels: Vec<f64>,
     /// Depth along z of the tag plane: `1 / z` is affine in the pixel, these coefficients.
     inv_depth: Vector3<f64>,
     bounds: Region,
@@ -424,7 +447,10 @@ impl Face {
         let half_panel = 0.5 * placement.panel_side_m(family);
         let pad_cells = (half_panel / cell_m - 0.5 * total_cells).max(0.0);
         let mut corners = [(0.0, 0.0); 4];
-        for (k, (sx, sy)) in [(-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)].iter().enumerate() {
+        for (k, (sx, sy)) in [(-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)]
+            .iter()
+            .enumerate()
+        {
             let p = camera_from_tag * Point3::new(sx * half_panel, sy * half_panel, 0.0);
             if p.z < NEAR_M {
                 return Ok(None); // crosses the camera plane: not drawn
@@ -442,7 +468,11 @@ impl Face {
             y1 = y1.max(y);
         }
         let limit = 4.0 * f64::from(camera.width_px.max(camera.height_px));
-        if x1 < -0.5 || y1 < -0.5 || x0 > f64::from(camera.width_px) || y0 > f64::from(camera.height_px) {
+        if x1 < -0.5
+            || y1 < -0.5
+            || x0 > f64::from(camera.width_px)
+            || y0 > f64::from(camera.height_px)
+        {
             return Ok(None); // out of view
         }
         let bounds = Region {
@@ -493,23 +523,34 @@ impl Face {
         let lambert = (-normal.dot(&light)).max(0.0);
         let illumination = (options.lighting.ambient + options.lighting.directional * lambert)
             * options.lighting.exposure;
-        let corner_pixels = corners.map(|(x, y)| ((x + 0.5).floor() as i64, (y + 0.5).floor() as i64));
+        let corner_pixels =
+            corners.map(|(x, y)| ((x + 0.5).floor() as i64, (y + 0.5).floor() as i64));
+        let cells = family.cells(placement.id)?;
+        let white_level = 255.0 * options.white_reflectance * illumination;
+        let black_level = 255.0 * options.black_reflectance * illumination;
+        let side = cells.side();
+        let mut levels = vec![white_level; 1 + side * side];
+        for row in 0..side {
+            for col in 0..side {
+                if cells.is_white(row, col) == Some(false) {
+                    levels[1 + row * side + col] = black_level;
+                }
+            }
+        }
         Ok(Some(Face {
-            cells: family.cells(placement.id)?,
+            cells,
             plane_from_pixel,
             pad_cells,
-            white_level: 255.0 * options.white_reflectance * illumination,
-            black_level: 255.0 * options.black_reflectance * illumination,
+            levels,
             inv_depth,
             bounds,
             corner_pixels,
         }))
     }
 
-    /// Which cell a pixel-space point falls in: `None` off the panel, `Some(0)` on the
-    /// panel outside the printed tag, else `1 + row * side + col`.
+    /// Tag-plane coordinates (column, row, in cells) of a pixel-space point.
     #[inline]
-    fn label(&self, u: f64, v: f64) -> Option<u32> {
+    fn plane_at(&self, u: f64, v: f64) -> Option<(f64, f64, f64)> {
         let h = &self.plane_from_pixel;
         let w = h[(2, 0)] * u + h[(2, 1)] * v + h[(2, 2)];
         if w.abs() < 1e-300 {
@@ -517,8 +558,25 @@ impl Face {
         }
         let c = (h[(0, 0)] * u + h[(0, 1)] * v + h[(0, 2)]) / w;
         let r = (h[(1, 0)] * u + h[(1, 1)] * v + h[(1, 2)]) / w;
+        Some((c, r, w))
+    }
+
+    /// Which cell a pixel-space point falls in: `None` off the panel, `Some(0)` on the
+    /// panel outside the printed tag, else `1 + row * side + col`.
+    #[inline]
+    fn label(&self, u: f64, v: f64) -> Option<u32> {
+        let (c, r, _) = self.plane_at(u, v)?;
+        self.label_in_plane(c, r)
+    }
+
+    #[inline]
+    fn label_in_plane(&self, c: f64, r: f64) -> Option<u32> {
         let side = self.cells.side() as f64;
-        if c < -self.pad_cells || r < -self.pad_cells || c >= side + self.pad_cells || r >= side + self.pad_cells {
+        if !(c >= -self.pad_cells
+            && r >= -self.pad_cells
+            && c < side + self.pad_cells
+            && r < side + self.pad_cells)
+        {
             return None;
         }
         if c < 0.0 || r < 0.0 || c >= side || r >= side {
@@ -529,15 +587,7 @@ impl Face {
 
     #[inline]
     fn level_of(&self, label: u32) -> f64 {
-        if label == 0 {
-            return self.white_level;
-        }
-        let side = self.cells.side();
-        let index = (label - 1) as usize;
-        match self.cells.is_white(index / side, index % side) {
-            Some(true) => self.white_level,
-            _ => self.black_level,
-        }
+        self.levels[label as usize]
     }
 
     fn draw(
@@ -602,19 +652,111 @@ impl Face {
                 }
                 let old = f64::from(layer[index]);
                 let mut sum = 0.0;
+                // Within one pixel the homography is affine to well below 1e-3 px: the
+                // samples step through the plane by its Jacobian at the pixel centre.
+                let Some((c0, r0, w)) = self.plane_at(u, v) else {
+                    continue;
+                };
+                let h = &self.plane_from_pixel;
+                let dc_du = (h[(0, 0)] - c0 * h[(2, 0)]) / w;
+                let dc_dv = (h[(0, 1)] - c0 * h[(2, 1)]) / w;
+                let dr_du = (h[(1, 0)] - r0 * h[(2, 0)]) / w;
+                let dr_dv = (h[(1, 1)] - r0 * h[(2, 1)]) / w;
+                let c_half = 0.5 * (dc_du.abs() + dc_dv.abs());
+                let r_half = 0.5 * (dr_du.abs() + dr_dv.abs());
+                let side = self.cells.side() as f64;
+                let (c_count, c_line) = crossings(c0 - c_half, c0 + c_half, side, self.pad_cells);
+                let (r_count, r_line) = crossings(r0 - r_half, r0 + r_half, side, self.pad_cells);
+                let level = |label: Option<u32>| label.map_or(old, |l| self.level_of(l) * gain);
+                if c_count + r_count == 1 {
+                    // One straight boundary crosses the pixel: its exact area split.
+                    let (line, centre, a, b) = if c_count == 1 {
+                        (c_line, c0, dc_du, dc_dv)
+                    } else {
+                        (r_line, r0, dr_du, dr_dv)
+                    };
+                    let below = coverage_below(line - centre, a.abs(), b.abs());
+                    let (lo, hi) = if c_count == 1 {
+                        (
+                            self.label_in_plane(0.5 * (c0 - c_half + line), r0),
+                            self.label_in_plane(0.5 * (line + c0 + c_half), r0),
+                        )
+                    } else {
+                        (
+                            self.label_in_plane(c0, 0.5 * (r0 - r_half + line)),
+                            self.label_in_plane(c0, 0.5 * (line + r0 + r_half)),
+                        )
+                    };
+                    layer[index] = (below * level(lo) + (1.0 - below) * level(hi)) as f32;
+                    continue;
+                }
+                // Near a cell corner: a sheared grid of samples. Every sample has its own
+                // column and row, so an edge along a pixel axis is placed to 1/s² px.
                 for sj in 0..s {
-                    let sv = v - 0.5 + (sj as f64 + 0.5) * inv_s;
                     for si in 0..s {
-                        let su = u - 0.5 + (si as f64 + 0.5) * inv_s;
-                        sum += match self.label(su, sv) {
-                            Some(label) => self.level_of(label) * gain,
-                            None => old,
-                        };
+                        let du = (si as f64 + (sj as f64 + 0.5) * inv_s) * inv_s - 0.5;
+                        let dv = (sj as f64 + (si as f64 + 0.5) * inv_s) * inv_s - 0.5;
+                        let c = c0 + dc_du * du + dc_dv * dv;
+                        let r = r0 + dr_du * du + dr_dv * dv;
+                        sum += level(self.label_in_plane(c, r));
                     }
                 }
                 layer[index] = (sum * inv_s * inv_s) as f32;
             }
         }
+    }
+}
+
+/// How many label boundaries (cell lines `0..=side`, and the panel's edges at `-pad` and
+/// `side + pad`) lie strictly between `lo` and `hi`, and the first of them.
+fn crossings(lo: f64, hi: f64, side: f64, pad: f64) -> (u32, f64) {
+    let mut count = 0;
+    let mut first = 0.0;
+    let mut note = |b: f64, count: &mut u32| {
+        if b > lo && b < hi {
+            if *count == 0 {
+                first = b;
+            }
+            *count += 1;
+        }
+    };
+    if pad > 0.0 {
+        note(-pad, &mut count);
+    }
+    let k1 = hi.floor().min(side);
+    let mut k = lo.ceil().max(0.0);
+    while k <= k1 && count < 2 {
+        note(k, &mut count);
+        k += 1.0;
+    }
+    if pad > 0.0 {
+        note(side + pad, &mut count);
+    }
+    (count, first)
+}
+
+/// The fraction of the unit pixel square (offsets `du, dv` in ±0.5) where
+/// `a·du + b·dv < t`, for `a, b >= 0`: the distribution function of the sum of two
+/// uniform variables, a trapezoid.
+fn coverage_below(t: f64, a: f64, b: f64) -> f64 {
+    let (a, b) = if a >= b { (a, b) } else { (b, a) };
+    let outer = 0.5 * (a + b);
+    if t <= -outer {
+        return 0.0;
+    }
+    if t >= outer {
+        return 1.0;
+    }
+    if b < 1e-12 * a.max(1e-300) {
+        return (t / a + 0.5).clamp(0.0, 1.0);
+    }
+    let inner = 0.5 * (a - b);
+    if t < -inner {
+        (t + outer).powi(2) / (2.0 * a * b)
+    } else if t <= inner {
+        0.5 + t / a
+    } else {
+        1.0 - (outer - t).powi(2) / (2.0 * a * b)
     }
 }
 
@@ -632,21 +774,22 @@ fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) {
         *k /= total;
     }
     let mut line = vec![0f32; width.max(height) + 2 * radius];
-    let mut pass = |data: &mut [f32], n: usize, count: usize, at: &dyn Fn(usize, usize) -> usize| {
-        for c in 0..count {
-            for k in 0..n + 2 * radius {
-                let src = k.saturating_sub(radius).min(n - 1);
-                line[k] = data[at(c, src)];
-            }
-            for k in 0..n {
-                let mut acc = 0.0;
-                for (t, w) in kernel.iter().enumerate() {
-                    acc += line[k + t] * w;
+    let mut pass =
+        |data: &mut [f32], n: usize, count: usize, at: &dyn Fn(usize, usize) -> usize| {
+            for c in 0..count {
+                for (k, slot) in line.iter_mut().enumerate().take(n + 2 * radius) {
+                    let src = k.saturating_sub(radius).min(n - 1);
+                    *slot = data[at(c, src)];
                 }
-                data[at(c, k)] = acc;
+                for k in 0..n {
+                    let mut acc = 0.0;
+                    for (t, w) in kernel.iter().enumerate() {
+                        acc += line[k + t] * w;
+                    }
+                    data[at(c, k)] = acc;
+                }
             }
-        }
-    };
+        };
     pass(data, width, height, &|row, x| row * width + x);
     pass(data, height, width, &|col, y| y * width + col);
 }
@@ -760,7 +903,8 @@ impl Noise {
         for chunk in data.chunks_mut(4) {
             let n = self.next4();
             for (d, z) in chunk.iter_mut().zip(n) {
-                *d = (f32::from(*d) + sigma * z).round().clamp(0.0, 255.0) as u8;
+                // +0.5 then truncation rounds (no libm call on baseline x86_64).
+                *d = (f32::from(*d) + sigma * z + 0.5).clamp(0.0, 255.0) as u8;
             }
         }
     }
@@ -785,9 +929,15 @@ mod tests {
     #[test]
     fn a_frontal_tag_shows_its_published_cells() {
         // Tag 0 at 1 m, 0.2 m: 91 px across the black border; cells about 11 px.
-        let image =
-            render_tag(&camera(), TagFamily::Tag36h11, 0, 0.2, &frontal(1.0), &RenderOptions::clean())
-                .unwrap();
+        let image = render_tag(
+            &camera(),
+            TagFamily::Tag36h11,
+            0,
+            0.2,
+            &frontal(1.0),
+            &RenderOptions::clean(),
+        )
+        .unwrap();
         let cells = TagFamily::Tag36h11.cells(0).unwrap();
         let cell_px = 457.0 * 0.2 / 8.0;
         for row in 0..10 {
@@ -805,8 +955,10 @@ mod tests {
 
     #[test]
     fn noise_has_the_asked_spread_and_a_seed_repeats_it() {
-        let mut options = RenderOptions::default();
-        options.noise_sigma_levels = 5.0;
+        let options = RenderOptions {
+            noise_sigma_levels: 5.0,
+            ..RenderOptions::default()
+        };
         let layout = TargetLayout::single(TagFamily::Tag36h11, 1, 0.1).unwrap();
         let away = Exposure::still(Isometry3::translation(0.0, 0.0, -1.0));
         let a = render_target(&camera(), &layout, &away, &options).unwrap();
@@ -814,7 +966,12 @@ mod tests {
         assert_eq!(a, b);
         let n = a.pixels().len() as f64;
         let mean = a.pixels().iter().map(|&p| f64::from(p)).sum::<f64>() / n;
-        let var = a.pixels().iter().map(|&p| (f64::from(p) - mean).powi(2)).sum::<f64>() / n;
+        let var = a
+            .pixels()
+            .iter()
+            .map(|&p| (f64::from(p) - mean).powi(2))
+            .sum::<f64>()
+            / n;
         assert!((mean - 110.0).abs() < 0.1, "{mean}");
         assert!((var.sqrt() - 5.0).abs() < 0.15, "{}", var.sqrt());
     }
@@ -826,19 +983,78 @@ mod tests {
         let wall = vec![0.5f32; 640 * 480];
         let mut image = GrayImage::filled(640, 480, 30).unwrap();
         let options = RenderOptions::clean();
-        draw_target(&mut image, &camera, &layout, &Exposure::still(frontal(1.0)), &options, Some(&Occluders { depth_m: &wall })).unwrap();
+        draw_target(
+            &mut image,
+            &camera,
+            &layout,
+            &Exposure::still(frontal(1.0)),
+            &options,
+            Some(&Occluders { depth_m: &wall }),
+        )
+        .unwrap();
         assert!(image.pixels().iter().all(|&p| p == 30));
         let behind = vec![2.0f32; 640 * 480];
-        draw_target(&mut image, &camera, &layout, &Exposure::still(frontal(1.0)), &options, Some(&Occluders { depth_m: &behind })).unwrap();
+        draw_target(
+            &mut image,
+            &camera,
+            &layout,
+            &Exposure::still(frontal(1.0)),
+            &options,
+            Some(&Occluders { depth_m: &behind }),
+        )
+        .unwrap();
         assert!(image.pixels().iter().any(|&p| p != 30));
 
         let mut small = GrayImage::filled(10, 10, 0).unwrap();
-        assert!(draw_target(&mut small, &camera, &layout, &Exposure::still(frontal(1.0)), &options, None).is_err());
+        assert!(
+            draw_target(
+                &mut small,
+                &camera,
+                &layout,
+                &Exposure::still(frontal(1.0)),
+                &options,
+                None
+            )
+            .is_err()
+        );
         let nan = Isometry3::translation(f64::NAN, 0.0, 1.0);
         assert!(render_target(&camera, &layout, &Exposure::still(nan), &options).is_err());
-        let mut bad = RenderOptions::default();
-        bad.blur_sigma_px = f64::NAN;
+        let bad = RenderOptions {
+            blur_sigma_px: f64::NAN,
+            ..RenderOptions::default()
+        };
         assert!(render_target(&camera, &layout, &Exposure::still(frontal(1.0)), &bad).is_err());
+    }
+
+    #[test]
+    fn edge_coverage_is_the_area_under_the_line() {
+        // Brute force over a fine grid.
+        for &(t, a, b) in &[
+            (0.1, 1.0, 0.0),
+            (-0.2, 0.8, 0.3),
+            (0.35, 0.5, 0.5),
+            (0.0, 0.2, 0.9),
+        ] {
+            let n = 400;
+            let mut inside = 0;
+            for i in 0..n {
+                for j in 0..n {
+                    let du = (i as f64 + 0.5) / n as f64 - 0.5;
+                    let dv = (j as f64 + 0.5) / n as f64 - 0.5;
+                    if a * du + b * dv < t {
+                        inside += 1;
+                    }
+                }
+            }
+            let expected = inside as f64 / (n * n) as f64;
+            assert!(
+                (coverage_below(t, a, b) - expected).abs() < 4e-3,
+                "{t} {a} {b}"
+            );
+        }
+        assert_eq!(crossings(2.3, 3.7, 10.0, 0.0), (1, 3.0));
+        assert_eq!(crossings(2.3, 4.7, 10.0, 0.0).0, 2);
+        assert_eq!(crossings(10.2, 10.9, 10.0, 0.5), (1, 10.5));
     }
 
     #[test]

@@ -57,9 +57,12 @@ impl TagPlacement {
         let up = Vector3::from(self.up);
         let y = up - z * up.dot(&z);
         let y_norm = y.norm();
-        if !(y_norm > 1e-6 * up.norm().max(1e-300)) || !y_norm.is_finite() {
+        if y_norm.is_nan() || y_norm <= 1e-6 * up.norm().max(1e-300) || !y_norm.is_finite() {
             return Err(FiducialError::BadLayout {
-                reason: format!("tag {}: `up` is zero, not finite or along `normal`", self.id),
+                reason: format!(
+                    "tag {}: `up` is zero, not finite or along `normal`",
+                    self.id
+                ),
             });
         }
         let y = y / y_norm;
@@ -79,7 +82,8 @@ impl TagPlacement {
 
     /// The printed panel's side, the default applied.
     pub fn panel_side_m(&self, family: TagFamily) -> f64 {
-        let quiet = self.size_m * f64::from(family.total_cells()) / f64::from(family.border_cells());
+        let quiet =
+            self.size_m * f64::from(family.total_cells()) / f64::from(family.border_cells());
         self.panel_m.unwrap_or(quiet).max(quiet)
     }
 }
@@ -168,12 +172,12 @@ impl TargetLayout {
                     reason: format!("tag {}: size_m {} is not in (0, 100) m", tag.id, tag.size_m),
                 });
             }
-            if let Some(panel) = tag.panel_m {
-                if !(panel.is_finite() && panel > 0.0) {
-                    return Err(FiducialError::BadLayout {
-                        reason: format!("tag {}: panel_m {panel} is not positive", tag.id),
-                    });
-                }
+            if let Some(panel) = tag.panel_m
+                && !(panel.is_finite() && panel > 0.0)
+            {
+                return Err(FiducialError::BadLayout {
+                    reason: format!("tag {}: panel_m {panel} is not positive", tag.id),
+                });
             }
             tag.target_from_tag()?;
         }
@@ -289,16 +293,16 @@ pub fn estimate_target_pose(
             return Ok(None);
         };
         let mut chosen = (best_error, best_pose);
-        if seen.len() == 1 {
-            if let (Some(prior), Some(second)) = (prior_camera_from_target, refined.get(1)) {
-                let distinct = (second.1.rotation.angle_to(&best_pose.rotation)) > 1e-3;
-                if distinct
-                    && second.0 <= config.ambiguity_ratio * best_error.max(config.ambiguity_floor_px)
-                    && second.1.rotation.angle_to(&prior.rotation)
-                        < best_pose.rotation.angle_to(&prior.rotation)
-                {
-                    chosen = (second.0, second.1);
-                }
+        if seen.len() == 1
+            && let (Some(prior), Some(second)) = (prior_camera_from_target, refined.get(1))
+        {
+            let distinct = second.1.rotation.angle_to(&best_pose.rotation) > 1e-3;
+            if distinct
+                && second.0 <= config.ambiguity_ratio * best_error.max(config.ambiguity_floor_px)
+                && second.1.rotation.angle_to(&prior.rotation)
+                    < best_pose.rotation.angle_to(&prior.rotation)
+            {
+                chosen = (second.0, second.1);
             }
         }
         // Per-tag fit: drop the worst tag if it does not agree with the rest.
@@ -367,7 +371,9 @@ mod tests {
         "#;
         let layout: TargetLayout = toml::from_str(text).unwrap();
         layout.validate().unwrap();
-        assert!(toml::from_str::<TargetLayout>(&text.replace("id = 3", "id = 3\ncolour = 1")).is_err());
+        assert!(
+            toml::from_str::<TargetLayout>(&text.replace("id = 3", "id = 3\ncolour = 1")).is_err()
+        );
         let mut bad = layout.clone();
         bad.tags[0].up = [0.0, 0.0, 2.0];
         assert!(bad.validate().is_err());

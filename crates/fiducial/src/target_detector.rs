@@ -4,8 +4,8 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    CameraIntrinsics, Detector, DetectorConfig, FiducialError, GrayImage, PoseConfig,
-    TagDetection, TagPose, TargetLayout, TargetPose, estimate_tag_pose, estimate_target_pose,
+    CameraIntrinsics, Detector, DetectorConfig, FiducialError, GrayImage, PoseConfig, TagDetection,
+    TagPose, TargetLayout, TargetPose, estimate_tag_pose, estimate_target_pose,
 };
 
 /// Everything a [`TargetDetector`] is configured with.

@@ -54,13 +54,16 @@ impl TagFamily {
     /// is white.
     pub fn code(self, id: u32) -> Result<u64, FiducialError> {
         match self {
-            TagFamily::Tag36h11 => TAG36H11_CODES.get(id as usize).copied().ok_or(
-                FiducialError::UnknownTagId {
-                    family: self.name(),
-                    id,
-                    count: self.id_count(),
-                },
-            ),
+            TagFamily::Tag36h11 => {
+                TAG36H11_CODES
+                    .get(id as usize)
+                    .copied()
+                    .ok_or(FiducialError::UnknownTagId {
+                        family: self.name(),
+                        id,
+                        count: self.id_count(),
+                    })
+            }
         }
     }
 
@@ -132,7 +135,9 @@ mod tests {
             }
             out
         };
-        let codes: Vec<u64> = (0..family.id_count()).map(|i| family.code(i).unwrap()).collect();
+        let codes: Vec<u64> = (0..family.id_count())
+            .map(|i| family.code(i).unwrap())
+            .collect();
         let mut min = u32::MAX;
         for (i, &a) in codes.iter().enumerate() {
             let mut r = a;
