@@ -7,8 +7,8 @@ use sightline_schemas::{JointCommand, Keys, WireMessage, golden};
 use sightline_transport::{DefaultEndpoints, ZenohArgs, command_publisher};
 
 fn free_endpoint() -> String {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("a free loopback port");
+    let port = listener.local_addr().expect("a bound address").port();
     format!("tcp/127.0.0.1:{port}")
 }
 
