@@ -17,11 +17,13 @@ fn parent_from_link(step: &Step, q: &[f64]) -> Isometry3<f64> {
     match step.motion {
         Motion::Fixed => step.parent_from_joint,
         Motion::Revolute { axis, drive } => {
-            let angle = drive.value(q);
-            Isometry3::from_parts(
-                step.parent_from_joint.translation,
-                step.parent_from_joint.rotation * UnitQuaternion::from_axis_angle(&axis, angle),
-            )
+            let turn = UnitQuaternion::from_axis_angle(&axis, drive.value(q));
+            let rotation = if step.origin_rotation_is_identity {
+                turn
+            } else {
+                step.parent_from_joint.rotation * turn
+            };
+            Isometry3::from_parts(step.parent_from_joint.translation, rotation)
         }
         Motion::Prismatic {
             axis_in_parent,

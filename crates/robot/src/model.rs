@@ -223,6 +223,8 @@ impl LoadOptions {
 pub(crate) struct Step {
     pub(crate) parent: usize,
     pub(crate) parent_from_joint: Isometry3<f64>,
+    /// The origin has no rotation (most URDF joints): skip a quaternion product.
+    pub(crate) origin_rotation_is_identity: bool,
     pub(crate) motion: Motion,
 }
 
@@ -811,6 +813,7 @@ impl<'a> Builder<'a> {
                 steps.push(Step {
                     parent: 0,
                     parent_from_joint: Isometry3::identity(),
+                    origin_rotation_is_identity: true,
                     motion: Motion::Fixed,
                 });
                 continue;
@@ -895,6 +898,8 @@ impl<'a> Builder<'a> {
             steps.push(Step {
                 parent,
                 parent_from_joint,
+                origin_rotation_is_identity: parent_from_joint.rotation
+                    == UnitQuaternion::identity(),
                 motion,
             });
         }
