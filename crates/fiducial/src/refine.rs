@@ -1,6 +1,7 @@
 //! Sub-pixel refinement of a tag's corners: each border edge is re-found along its normal
-//! in the full-resolution image (the centroid of the intensity gradient across it), a line
-//! is fitted through those edge points, and neighbouring lines meet at the corners.
+//! in the full-resolution image (from the area under the intensity profile across it,
+//! normalised by the dark and light levels fitted along the whole edge), a line is fitted
+//! through those edge points, and neighbouring lines meet at the corners.
 
 use nalgebra::{Matrix2, Vector2};
 
@@ -11,8 +12,8 @@ use crate::GrayImage;
 /// an edge (an edge along a pixel axis would otherwise keep one phase and a bias).
 const PROFILE_STEP_PX: f64 = 0.25;
 
-/// Edge points per edge at most (about one a pixel on smaller tags).
-const MAX_EDGE_SAMPLES: usize = 40;
+/// Edge points per edge: two a pixel of edge, at most this many.
+const MAX_EDGE_SAMPLES: usize = 96;
 
 /// Refines `corners` (any consistent winding) in place; leaves them as they were if the
 /// image does not support a fit (a corner too near the border, too little contrast).
@@ -55,17 +56,55 @@ fn refine_once(image: &GrayImage, corners: &[Vector2<f64>; 4]) -> Option<[Vector
         let opposite = 0.5 * (corners[(k + 2) % 4] + corners[(k + 3) % 4]);
         let across = (opposite - 0.5 * (a + b)).dot(&normal).abs();
         let reach = (0.45 * across / 8.0).clamp(0.75, 2.0);
-        let mut points = Vec::new();
-        let n_samples = (length as usize).clamp(6, MAX_EDGE_SAMPLES);
+        let n_samples = ((2.0 * length) as usize).clamp(6, MAX_EDGE_SAMPLES);
+        let steps = (reach / PROFILE_STEP_PX).round().max(2.0) as usize;
+        let width = 2 * steps + 1;
+        // Profiles across the edge, from inside (-reach) to outside (+reach).
+        let mut profiles: Vec<(Vector2<f64>, f64, Vec<f64>)> = Vec::with_capacity(n_samples);
         for s in 0..n_samples {
-            let t = 0.12 + 0.76 * (s as f64 + 0.5) / n_samples as f64;
-            let p = a + along * t;
+            let t = 0.08 + 0.84 * (s as f64 + 0.5) / n_samples as f64;
             let dither = ((s as f64 * 0.618_033_988_749_895).fract() - 0.5) * PROFILE_STEP_PX;
-            if let Some((offset, weight)) =
-                edge_offset(image, &(p + normal * dither), &normal, reach)
-            {
-                let offset = offset + dither;
-                points.push((p + normal * offset, weight));
+            let base = a + along * t + normal * dither;
+            let values: Option<Vec<f64>> = (0..width)
+                .map(|i| {
+                    let x = (i as f64 - steps as f64) * PROFILE_STEP_PX;
+                    sample(image, &(base + normal * x))
+                })
+                .collect();
+            if let Some(values) = values {
+                profiles.push((base, t, values));
+            }
+        }
+        if profiles.len() < 4 {
+            return None;
+        }
+        // The dark (border) and light (quiet zone) levels along the edge: straight-line
+        // fits in t of each profile's ends, which average the noise over the whole edge
+        // and follow uneven lighting.
+        let ends = 3.min(steps);
+        let dark = fit_level(profiles.iter().map(|(_, t, v)| (*t, mean(&v[..ends]))));
+        let light = fit_level(
+            profiles
+                .iter()
+                .map(|(_, t, v)| (*t, mean(&v[width - ends..]))),
+        );
+        let mut points = Vec::with_capacity(profiles.len());
+        for (base, t, values) in &profiles {
+            let (lo, hi) = (dark.0 + dark.1 * t, light.0 + light.1 * t);
+            let contrast = hi - lo;
+            if contrast < 8.0 {
+                continue;
+            }
+            // The area under the normalised profile is the distance from the edge to the
+            // window's outer end (exact for any symmetric blur of a step).
+            let area: f64 = values
+                .windows(2)
+                .map(|w| (0.5 * (w[0] + w[1]) - lo) / contrast)
+                .sum::<f64>()
+                * PROFILE_STEP_PX;
+            let offset = steps as f64 * PROFILE_STEP_PX - area;
+            if offset.abs() < reach {
+                points.push((base + normal * offset, contrast));
             }
         }
         if points.len() < 4 {
@@ -83,33 +122,26 @@ fn refine_once(image: &GrayImage, corners: &[Vector2<f64>; 4]) -> Option<[Vector
         .then_some(out)
 }
 
-/// The edge's offset along `normal` from `p` (centroid of the gradient between `-reach`
-/// and `reach`) and its strength, if the profile is a clean dark-to-light step.
-fn edge_offset(
-    image: &GrayImage,
-    p: &Vector2<f64>,
-    normal: &Vector2<f64>,
-    reach: f64,
-) -> Option<(f64, f64)> {
-    let steps = (reach / PROFILE_STEP_PX).round() as i32;
-    let mut previous = sample(image, &(p - normal * (f64::from(steps) * PROFILE_STEP_PX)))?;
-    let first = previous;
-    let (mut sum_w, mut sum_wx) = (0.0, 0.0);
-    for i in (-steps + 1)..=steps {
-        let x = f64::from(i) * PROFILE_STEP_PX;
-        let value = sample(image, &(p + normal * x))?;
-        let g = value - previous; // dark inside to light outside: positive
-        if g > 0.0 {
-            sum_w += g;
-            sum_wx += g * (x - 0.5 * PROFILE_STEP_PX);
-        }
-        previous = value;
+fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
+}
+
+/// Least-squares line `level = a + b t` through `(t, level)` pairs.
+fn fit_level(pairs: impl Iterator<Item = (f64, f64)>) -> (f64, f64) {
+    let (mut n, mut st, mut sl, mut stt, mut stl) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (t, l) in pairs {
+        n += 1.0;
+        st += t;
+        sl += l;
+        stt += t * t;
+        stl += t * l;
     }
-    let contrast = previous - first;
-    if contrast < 8.0 || sum_w <= 0.0 {
-        return None;
+    let det = n * stt - st * st;
+    if n < 2.0 || det.abs() < 1e-12 {
+        return (sl / n.max(1.0), 0.0);
     }
-    Some((sum_wx / sum_w, contrast))
+    let b = (n * stl - st * sl) / det;
+    ((sl - b * st) / n, b)
 }
 
 /// Bilinear sample, pixel centres at integer coordinates; `None` outside the image.

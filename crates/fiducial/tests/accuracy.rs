@@ -205,3 +205,66 @@ fn cube_target_pose_is_within_one_percent_and_two_degrees_from_0_3_to_2_m() {
         worst.1
     );
 }
+
+#[test]
+fn far_frontal_orientation_is_noise_limited_but_mostly_within_two_degrees() {
+    // The hardest case for a single tag: 2 m, nearly square to the camera, where a tilt
+    // moves the corners least (about 0.02 px per degree for a 0.16 m tag). 60 noise seeds.
+    let camera = camera();
+    let mut detector = Detector::new(DetectorConfig::default()).unwrap();
+    let mut errors_deg = Vec::new();
+    for seed in 0..60u32 {
+        let k = f64::from(seed % 5);
+        let ray = Vector3::new(0.08 * (k - 2.0), 0.03 * f64::from(seed % 3), 1.0).normalize();
+        let truth = facing_camera(
+            &(ray * 2.0),
+            f64::from(seed % 4) * 0.02,
+            f64::from(seed),
+            0.37 * f64::from(seed),
+        );
+        let options = RenderOptions {
+            seed: u64::from(seed) + 1000,
+            ..RenderOptions::default()
+        };
+        let image = render_tag(
+            &camera,
+            TagFamily::Tag36h11,
+            seed,
+            TAG_SIZE_M,
+            &truth,
+            &options,
+        )
+        .unwrap();
+        let detections = detector.detect(&image).unwrap();
+        assert_eq!(detections.len(), 1, "seed {seed}");
+        let pose = estimate_tag_pose(
+            &camera,
+            &detections[0].corners_px,
+            TAG_SIZE_M,
+            None,
+            &PoseConfig::default(),
+        )
+        .unwrap();
+        let e = errors(&pose.camera_from_tag, &truth);
+        assert!(
+            e.position_rel < 0.01,
+            "seed {seed}: position {:.3} %",
+            100.0 * e.position_rel
+        );
+        errors_deg.push(e.orientation_deg);
+    }
+    errors_deg.sort_by(f64::total_cmp);
+    let (median, p90, max) = (errors_deg[30], errors_deg[54], errors_deg[59]);
+    println!(
+        "2 m frontal, 60 seeds: orientation median {median:.2}°, p90 {p90:.2}°, max {max:.2}°"
+    );
+    assert!(
+        median < 1.0 && p90 < 1.5,
+        "median {median:.2}°, p90 {p90:.2}°"
+    );
+    let over = errors_deg.iter().filter(|&&e| e >= 2.0).count();
+    assert!(
+        over <= 2 && max < 3.0,
+        "{over} of 60 at 2° or more, max {max:.2}°"
+    );
+}
