@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod codec;
 mod exit;
 mod robot;
 mod wire;
@@ -26,6 +27,8 @@ enum Command {
     Wire(wire::Args),
     /// Robot model: inspect a URDF, forward kinematics.
     Robot(robot::Args),
+    /// Depth codecs: compression ratio and speed on 16-bit depth PNGs.
+    Codec(codec::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Wire(args) => wire::run(args),
         Command::Robot(args) => robot::run(args),
+        Command::Codec(args) => codec::run(args),
     };
     exit::report(result)
 }
