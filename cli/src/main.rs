@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod codec;
 mod exit;
 mod robot;
+mod robot_ik;
 mod wire;
 
 /// Sightline: keep a moving target in view of an arm-mounted camera, dodging obstacles.

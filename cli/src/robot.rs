@@ -33,6 +33,8 @@ pub enum RobotCommand {
     Info(InfoArgs),
     /// Print the tip pose in the base link's frame for the given joint values.
     Fk(FkArgs),
+    /// Run the TRAC-IK benchmark: solve N random reachable poses from random starts.
+    Ik(crate::robot_ik::IkArgs),
 }
 
 /// Which robot and chain: shared by every `robot` subcommand.
@@ -116,6 +118,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     match args.command {
         RobotCommand::Info(args) => info(&args),
         RobotCommand::Fk(args) => fk(&args),
+        RobotCommand::Ik(args) => crate::robot_ik::run(&args),
     }
 }
 

@@ -39,18 +39,21 @@ pub struct StepIkConfig {
     /// Levenberg–Marquardt rule), so a far or singular goal gives short, stable steps.
     /// Default 1.0 (per m²).
     pub error_damping: f64,
-    /// Weight pulling towards the current joints (the smallest change; continuity).
-    /// Default 1e-3.
+    /// Weight pulling towards the current joints (the smallest change; continuity). Small
+    /// against the task's curvature (≈ 1 for position, ≈ 0.04 for weighted rotation), so
+    /// it biases the pose by well under a millimetre and acts mainly in the null space.
+    /// Default 1e-5.
     pub continuity_weight: f64,
     /// Weight pushing a joint out of the band near its position limit (towards the band's
-    /// inner edge). Default 5e-4: against `continuity_weight` a joint leaves a third of the
+    /// inner edge). Default 5e-6: against `continuity_weight` a joint leaves a third of the
     /// way per step.
     pub limit_avoidance_weight: f64,
     /// The band near each limit, as a share of the joint's range. Default 0.1.
     pub limit_band_fraction: f64,
     /// Weight of the gradient of log-manipulability (log √det(J Jᵀ), rotation rows scaled
     /// by `rotation_weight_m_per_rad`), a push away from singularities through the
-    /// redundancy. Default 5e-6 (a few milliradians per step); 0 switches it off.
+    /// redundancy. Default 5e-8 (a few milliradians per step against
+    /// `continuity_weight`); 0 switches it off.
     pub singularity_avoidance_weight: f64,
     /// Coordinate sweeps of the QP solver. Default 60.
     pub qp_max_sweeps: usize,
@@ -72,10 +75,10 @@ impl Default for StepIkConfig {
             rotation_weight_m_per_rad: 0.2,
             min_damping: 1e-6,
             error_damping: 1.0,
-            continuity_weight: 1e-3,
-            limit_avoidance_weight: 5e-4,
+            continuity_weight: 1e-5,
+            limit_avoidance_weight: 5e-6,
             limit_band_fraction: 0.1,
-            singularity_avoidance_weight: 5e-6,
+            singularity_avoidance_weight: 5e-8,
             qp_max_sweeps: 60,
         }
     }

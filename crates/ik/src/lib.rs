@@ -7,12 +7,14 @@
 //!   The outcome is an [`IkOutcome`]; on failure the arm holds.
 //! - [`RestartIk`]: an arbitrary pose from random restarts within a time budget, for the
 //!   reachability builder and `sightline robot ik`; deterministic for a seed, `Sync`.
+//! - [`protocol`]: the TRAC-IK benchmark protocol over random poses.
 //! - [`analytic`]: exact distance fields of simple shapes for tests and benchmarks.
 
 pub mod analytic;
 pub mod arm;
 pub mod config;
 pub mod kin;
+pub mod protocol;
 pub mod qp;
 pub mod restart;
 pub mod step;

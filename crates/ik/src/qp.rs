@@ -19,6 +19,10 @@ pub struct QpSolution {
 
 /// Solves the QP. `rows` are the rows of C, `bounds` the entries of d.
 /// Returns `None` only when H is not positive definite.
+///
+/// Rows enter lazily: first those the unconstrained minimiser violates, then any the
+/// answer still violates, for a few rounds. Most IK steps touch one or two rows of their
+/// dozen or more, so the dual stays tiny.
 pub fn solve(
     hessian: &DMatrix<f64>,
     linear: &DVector<f64>,
@@ -28,33 +32,60 @@ pub fn solve(
 ) -> Option<QpSolution> {
     let cholesky = hessian.clone().cholesky()?;
     let unconstrained = -cholesky.solve(linear);
-    let feasible = rows
-        .iter()
-        .zip(bounds)
-        .all(|(row, bound)| row.dot(&unconstrained) <= bound + 1e-12);
-    if feasible || rows.is_empty() {
+    let violated = |delta: &DVector<f64>, i: usize| rows[i].dot(delta) > bounds[i] + 1e-12;
+    let mut active: Vec<usize> = (0..rows.len())
+        .filter(|&i| violated(&unconstrained, i))
+        .collect();
+    if active.is_empty() {
         return Some(QpSolution {
             delta: unconstrained,
             sweeps: 0,
         });
     }
+    let mut total_sweeps = 0;
+    let mut delta = unconstrained.clone();
+    for _ in 0..4 {
+        let (d, sweeps) = hildreth(&cholesky, &unconstrained, rows, bounds, &active, max_sweeps);
+        delta = d;
+        total_sweeps += sweeps;
+        let more: Vec<usize> = (0..rows.len())
+            .filter(|i| !active.contains(i) && violated(&delta, *i))
+            .collect();
+        if more.is_empty() {
+            break;
+        }
+        active.extend(more);
+    }
+    Some(QpSolution {
+        delta,
+        sweeps: total_sweeps,
+    })
+}
 
-    // H⁻¹ Cᵀ, column by column.
-    let m = rows.len();
-    let h_inv_rows: Vec<DVector<f64>> = rows.iter().map(|row| cholesky.solve(row)).collect();
+/// Hildreth's coordinate ascent on the dual restricted to the `active` rows.
+fn hildreth(
+    cholesky: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
+    unconstrained: &DVector<f64>,
+    rows: &[DVector<f64>],
+    bounds: &[f64],
+    active: &[usize],
+    max_sweeps: usize,
+) -> (DVector<f64>, usize) {
+    let m = active.len();
+    // H⁻¹ cᵢ for each active row.
+    let h_inv_rows: Vec<DVector<f64>> = active.iter().map(|&i| cholesky.solve(&rows[i])).collect();
     let mut dual_matrix = DMatrix::zeros(m, m);
-    for i in 0..m {
-        for j in i..m {
-            let v = rows[i].dot(&h_inv_rows[j]);
-            dual_matrix[(i, j)] = v;
-            dual_matrix[(j, i)] = v;
+    for a in 0..m {
+        for b in a..m {
+            let v = rows[active[a]].dot(&h_inv_rows[b]);
+            dual_matrix[(a, b)] = v;
+            dual_matrix[(b, a)] = v;
         }
     }
     // h = d + C H⁻¹ g = d − C δ_unconstrained.
-    let dual_linear: Vec<f64> = rows
+    let dual_linear: Vec<f64> = active
         .iter()
-        .zip(bounds)
-        .map(|(row, bound)| bound - row.dot(&unconstrained))
+        .map(|&i| bounds[i] - rows[i].dot(unconstrained))
         .collect();
 
     let mut y = vec![0.0; m];
@@ -62,31 +93,31 @@ pub fn solve(
     for _ in 0..max_sweeps {
         sweeps += 1;
         let mut largest_change: f64 = 0.0;
-        for i in 0..m {
-            let diagonal = dual_matrix[(i, i)];
+        for a in 0..m {
+            let diagonal = dual_matrix[(a, a)];
             if diagonal <= 1e-15 {
                 continue;
             }
-            let mut gradient = dual_linear[i];
-            for (j, yj) in y.iter().enumerate() {
-                gradient += dual_matrix[(i, j)] * yj;
+            let mut gradient = dual_linear[a];
+            for (b, yb) in y.iter().enumerate() {
+                gradient += dual_matrix[(a, b)] * yb;
             }
-            let updated = (y[i] - gradient / diagonal).max(0.0);
-            largest_change = largest_change.max((updated - y[i]).abs() * diagonal.sqrt());
-            y[i] = updated;
+            let updated = (y[a] - gradient / diagonal).max(0.0);
+            largest_change = largest_change.max((updated - y[a]).abs() * diagonal.sqrt());
+            y[a] = updated;
         }
         if largest_change < 1e-12 {
             break;
         }
     }
 
-    let mut delta = unconstrained;
-    for (yi, h_inv_row) in y.iter().zip(&h_inv_rows) {
-        if *yi != 0.0 {
-            delta -= h_inv_row * *yi;
+    let mut delta = unconstrained.clone();
+    for (ya, h_inv_row) in y.iter().zip(&h_inv_rows) {
+        if *ya != 0.0 {
+            delta -= h_inv_row * *ya;
         }
     }
-    Some(QpSolution { delta, sweeps })
+    (delta, sweeps)
 }
 
 #[cfg(test)]

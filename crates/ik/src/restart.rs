@@ -199,14 +199,36 @@ impl RestartIk {
                 self.model.jacobian_from_poses(&poses, tip, &mut jacobian)?;
                 weight_rotation_rows(&mut jacobian, c.rotation_weight_m_per_rad);
                 let damping = c.min_damping + c.error_damping * 0.5 * magnitude * magnitude;
-                let mut a: Matrix6<f64> = &jacobian * jacobian.transpose();
-                for i in 0..6 {
-                    a[(i, i)] += damping;
+                // Joints on a limit that the step pushes further out are locked (their
+                // columns dropped) and the step recomputed, so the free joints make up for
+                // them instead of the clamp silently eating the step.
+                let mut step = None;
+                for _ in 0..3 {
+                    let mut a: Matrix6<f64> = &jacobian * jacobian.transpose();
+                    for i in 0..6 {
+                        a[(i, i)] += damping;
+                    }
+                    let Some(cholesky) = a.cholesky() else {
+                        break;
+                    };
+                    let candidate = jacobian.transpose() * cholesky.solve(&error);
+                    let mut locked_more = false;
+                    for i in 0..n {
+                        let pushing_out = (q[i] <= limits[i].lower && candidate[i] < 0.0)
+                            || (q[i] >= limits[i].upper && candidate[i] > 0.0);
+                        if pushing_out && jacobian.column(i).iter().any(|v| *v != 0.0) {
+                            jacobian.column_mut(i).fill(0.0);
+                            locked_more = true;
+                        }
+                    }
+                    step = Some(candidate);
+                    if !locked_more {
+                        break;
+                    }
                 }
-                let Some(cholesky) = a.cholesky() else {
+                let Some(step) = step else {
                     break;
                 };
-                let step = jacobian.transpose() * cholesky.solve(&error);
                 for i in 0..n {
                     q[i] = (q[i] + step[i]).clamp(limits[i].lower, limits[i].upper);
                 }

@@ -84,7 +84,9 @@ pub struct IkOutput {
     /// (the arm holds).
     pub q: Vec<f64>,
     pub outcome: IkOutcome,
-    /// The best configuration reached (the solution when `Ok`), for diagnostics.
+    /// The configuration closest to the goal among those reached that are inside every
+    /// limit and clear of collision (the solution when `Ok`; at worst the current joints
+    /// when they are clear). A caller wanting partial progress on failure may command it.
     pub best_q: Vec<f64>,
     /// Its position and rotation errors from the goal.
     pub position_error_m: f64,
@@ -319,13 +321,22 @@ impl StepIk {
         }
 
         let mut q = q_current.to_vec();
+        let start_state = clone_state(&start);
         let mut state = start;
         let mut best: Option<(f64, Vec<f64>, State)> = None;
+        // The closest clear iterate, whatever its error.
+        let mut best_clear: Option<(f64, Vec<f64>, State)> = None;
         let mut iterations = 0;
         let mut rows: Vec<DVector<f64>> = Vec::new();
         let mut bounds: Vec<f64> = Vec::new();
         let mut collision_row_active = false;
         loop {
+            if self.is_clear(&state) {
+                let score = self.score(&state);
+                if best_clear.as_ref().is_none_or(|(b, _, _)| score < *b) {
+                    best_clear = Some((score, q.clone(), clone_state(&state)));
+                }
+            }
             if self.within_tolerance(&state) && self.is_clear(&state) {
                 let score = self.score(&state);
                 if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
@@ -460,6 +471,12 @@ impl StepIk {
             state = self.evaluate(&q, world_from_camera_goal, field, &mut scratch)?;
             if largest_step < 1e-10 {
                 // Stalled: nothing more to gain. Record this iterate if it qualifies.
+                if self.is_clear(&state) {
+                    let score = self.score(&state);
+                    if best_clear.as_ref().is_none_or(|(b, _, _)| score < *b) {
+                        best_clear = Some((score, q.clone(), clone_state(&state)));
+                    }
+                }
                 if self.within_tolerance(&state) && self.is_clear(&state) {
                     let score = self.score(&state);
                     if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
@@ -504,7 +521,10 @@ impl StepIk {
             } else {
                 IkOutcome::DidNotConverge
             };
-        Ok(hold(outcome, q, &state, iterations))
+        Ok(match best_clear {
+            Some((_, best_q, best_state)) => hold(outcome, best_q, &best_state, iterations),
+            None => hold(outcome, q_current.to_vec(), &start_state, iterations),
+        })
     }
 }
 

@@ -266,6 +266,13 @@ proptest! {
         }
         prop_assert!(exact_clearance(&model, &out.q, &scene) >= ik.config().environment_margin_m - 1e-9);
         prop_assert!(self_distance(&model, &out.q) >= ik.config().self_margin_m - 1e-9);
+        // The best effort offered on failure obeys the same rules.
+        for (i, l) in model.joint_limits().iter().enumerate() {
+            prop_assert!(l.contains(out.best_q[i]));
+            prop_assert!((out.best_q[i] - q0[i]).abs() <= l.velocity * DT_S + 1e-12);
+        }
+        prop_assert!(exact_clearance(&model, &out.best_q, &scene) >= ik.config().environment_margin_m - 1e-9);
+        prop_assert!(self_distance(&model, &out.best_q) >= ik.config().self_margin_m - 1e-9);
         if out.outcome == IkOutcome::Ok {
             let reached = tip_in_world(&model, &out.q);
             prop_assert!((reached.translation.vector - goal.translation.vector).norm() <= 0.01 + 1e-12);
