@@ -6,7 +6,7 @@
 
 use anyhow::anyhow;
 use serde::Serialize;
-use sightline_ik::{protocol, RestartIk, RestartIkConfig};
+use sightline_ik::{RestartIk, RestartIkConfig, protocol};
 use sightline_robot::CollisionRequirement;
 
 use crate::exit::CliError;
@@ -63,7 +63,9 @@ pub fn run(args: &IkArgs) -> Result<(), CliError> {
         ("--budget-ms", args.budget_ms),
     ] {
         if !(value.is_finite() && value > 0.0) {
-            return Err(CliError::usage(anyhow!("{name} must be a positive number, got {value}")));
+            return Err(CliError::usage(anyhow!(
+                "{name} must be a positive number, got {value}"
+            )));
         }
     }
     let requirement = if args.self_collision {
@@ -112,14 +114,25 @@ pub fn run(args: &IkArgs) -> Result<(), CliError> {
             100.0 * report.success_rate,
             args.tolerance_m,
             args.tolerance_rad,
-            if args.self_collision { ", free of self-collision" } else { "" }
+            if args.self_collision {
+                ", free of self-collision"
+            } else {
+                ""
+            }
         );
         println!(
             "  time per solve: mean {:.3} ms, median {:.3} ms, p99 {:.3} ms, max {:.3} ms (budget {} ms, hit {} times)",
-            report.mean_ms, report.median_ms, report.p99_ms, report.max_ms, args.budget_ms, report.stopped_by_budget
+            report.mean_ms,
+            report.median_ms,
+            report.p99_ms,
+            report.max_ms,
+            args.budget_ms,
+            report.stopped_by_budget
         );
         println!("  attempts per solve: mean {:.2}", report.mean_attempts);
-        println!("  for comparison on the iiwa 14 (TRAC-IK paper): TRAC-IK 99.92% at 0.28 ms, KDL 38% at 3.3 ms");
+        println!(
+            "  for comparison on the iiwa 14 (TRAC-IK paper): TRAC-IK 99.92% at 0.28 ms, KDL 38% at 3.3 ms"
+        );
     }
     Ok(())
 }
