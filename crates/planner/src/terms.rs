@@ -41,6 +41,21 @@ pub struct TrackEval {
     pub gradient: PoseGradient,
 }
 
+/// The field's value and gradient at `point`, with a non-finite answer (a broken field)
+/// read as "far and flat", so no NaN reaches the optimiser.
+fn field_at(field: &dyn DistanceField, point: &Point3<f64>) -> (f64, Vector3<f64>) {
+    let (phi, gradient) = field.distance_and_gradient(point);
+    if !phi.is_finite() {
+        let far = field.max_range_m();
+        return (if far.is_finite() { far } else { 1e3 }, Vector3::zeros());
+    }
+    if gradient.iter().all(|v| v.is_finite()) {
+        (phi, gradient)
+    } else {
+        (phi, Vector3::zeros())
+    }
+}
+
 /// F_track = G_wd(|d_des − d|) + G_wθ(θ) (eq. 4).
 pub fn track(
     config: &TrackConfig,
@@ -141,7 +156,7 @@ pub fn cone_distance(
     for i in 0..n {
         let s = i as f64 / (n - 1) as f64;
         let center = camera_in_world + axis * s;
-        let (phi, grad_phi) = field.distance_and_gradient(&center);
+        let (phi, grad_phi) = field_at(field, &center);
         let value = phi - s * radius * cos_alpha;
         if value < best.0 {
             // ∂c/∂p = (1 − s) I; ∂ρ/∂p = s R (d cos α/dL) ∂L/∂p
@@ -183,7 +198,7 @@ pub fn camera_body_distance(
     let offset_in_world =
         world_from_camera.rotation * Vector3::from(config.body_center_in_camera_m);
     let center = Point3::from(world_from_camera.translation.vector + offset_in_world);
-    let (phi, grad_phi) = field.distance_and_gradient(&center);
+    let (phi, grad_phi) = field_at(field, &center);
     let gradient = PoseGradient {
         position: grad_phi,
         // d φ(p + R o) = ∇φ · (δp + δω × R o) = ∇φ·δp + ((R o) × ∇φ)·δω
@@ -457,6 +472,37 @@ mod tests {
             e.gradient.rotation_in_world
         );
         assert!(e.gradient.rotation_in_world.y < 0.0);
+    }
+
+    struct Broken;
+    impl DistanceField for Broken {
+        fn distance_m(&self, _: &Point3<f64>) -> f64 {
+            f64::NAN
+        }
+        fn distance_and_gradient(&self, _: &Point3<f64>) -> (f64, Vector3<f64>) {
+            (f64::NAN, Vector3::new(f64::NAN, 0.0, 0.0))
+        }
+        fn max_range_m(&self) -> f64 {
+            2.0
+        }
+    }
+
+    #[test]
+    fn a_broken_field_gives_no_nan() {
+        let camera = camera_at([0.0, 0.0, 0.0], Vector3::x());
+        let o = occlusion(
+            &OcclusionConfig::default(),
+            &camera,
+            &Point3::new(1.0, 0.0, 0.0),
+            &Broken,
+        );
+        let c = collision(&CollisionConfig::default(), &camera, &Broken);
+        for e in [o, c] {
+            assert!(
+                e.value.is_finite() && e.measure.is_finite() && e.gradient.is_finite(),
+                "{e:?}"
+            );
+        }
     }
 
     struct Linear;
