@@ -198,15 +198,25 @@ struct AllLinksJson<'a> {
     links: Vec<LinkPoseJson<'a>>,
 }
 
-/// Position and quaternion (x, y, z, w) with `w >= 0`.
+/// Position and quaternion (x, y, z, w) with `w >= 0`; `-0.0` is printed as `0.0`.
 fn pose_parts(pose: &Isometry3<f64>) -> ([f64; 3], [f64; 4]) {
     let t = pose.translation.vector;
     let q = pose.rotation.quaternion();
     let sign = if q.w < 0.0 { -1.0 } else { 1.0 };
     (
-        [t.x, t.y, t.z],
-        [sign * q.i, sign * q.j, sign * q.k, sign * q.w],
+        [t.x, t.y, t.z].map(no_negative_zero),
+        [sign * q.i, sign * q.j, sign * q.k, sign * q.w].map(no_negative_zero),
     )
+}
+
+/// `-0.0 + 0.0` is `+0.0`; every other value is unchanged.
+fn no_negative_zero(value: f64) -> f64 {
+    value + 0.0
+}
+
+/// For text output: rounding noise below 1e-12 shown as zero (no `-0.0000`).
+fn tidy(value: f64) -> f64 {
+    if value.abs() < 1e-12 { 0.0 } else { value }
 }
 
 fn fk(args: &FkArgs) -> Result<(), CliError> {
@@ -248,19 +258,31 @@ fn fk(args: &FkArgs) -> Result<(), CliError> {
     println!("{} in {} (metres):", model.tip_link(), model.base_link());
     println!(
         "  position        {:>12.6} {:>12.6} {:>12.6}",
-        position[0], position[1], position[2]
+        tidy(position[0]),
+        tidy(position[1]),
+        tidy(position[2])
     );
     println!(
         "  quaternion_xyzw {:>12.6} {:>12.6} {:>12.6} {:>12.6}",
-        quaternion_xyzw[0], quaternion_xyzw[1], quaternion_xyzw[2], quaternion_xyzw[3]
+        tidy(quaternion_xyzw[0]),
+        tidy(quaternion_xyzw[1]),
+        tidy(quaternion_xyzw[2]),
+        tidy(quaternion_xyzw[3])
     );
     let (roll, pitch, yaw) = poses[model.tip_index()].rotation.euler_angles();
+    let (roll, pitch, yaw) = (tidy(roll), tidy(pitch), tidy(yaw));
     println!("  rpy_rad         {roll:>12.6} {pitch:>12.6} {yaw:>12.6}");
     if args.all_links {
         println!("links in {}:", model.base_link());
-        let width = model.links().iter().map(|l| l.name.len()).max().unwrap_or(4);
+        let width = model
+            .links()
+            .iter()
+            .map(|l| l.name.len())
+            .max()
+            .unwrap_or(4);
         for (link, pose) in model.links().iter().zip(&poses) {
             let (p, r) = pose_parts(pose);
+            let (p, r) = (p.map(tidy), r.map(tidy));
             println!(
                 "  {:<width$}  position {:>10.6} {:>10.6} {:>10.6}  quaternion_xyzw {:>9.6} {:>9.6} {:>9.6} {:>9.6}",
                 link.name, p[0], p[1], p[2], r[0], r[1], r[2], r[3]
@@ -284,12 +306,20 @@ fn limit_text(value: f64, rotational: bool) -> String {
 fn info(args: &InfoArgs) -> Result<(), CliError> {
     let model = args.model.load(CollisionRequirement::Optional)?;
     print_warnings(&model);
-    println!("robot: {} ({})", model.robot_name(), args.model.urdf.display());
+    println!(
+        "robot: {} ({})",
+        model.robot_name(),
+        args.model.urdf.display()
+    );
     match args.model.config_path() {
         Some(path) => println!("config: {}", path.display()),
         None => println!("config: defaults"),
     }
-    let chain: Vec<&str> = model.chain_links().iter().map(|l| l.name.as_str()).collect();
+    let chain: Vec<&str> = model
+        .chain_links()
+        .iter()
+        .map(|l| l.name.as_str())
+        .collect();
     println!(
         "chain: {} -> {} ({} links, {} degrees of freedom)",
         model.base_link(),
@@ -370,12 +400,12 @@ fn info(args: &InfoArgs) -> Result<(), CliError> {
         println!(
             "  {:<width$}  a [{:.4} {:.4} {:.4}]  b [{:.4} {:.4} {:.4}]  radius {:.4}  from {source}",
             model.links()[lc.link].name,
-            c.a.x,
-            c.a.y,
-            c.a.z,
-            c.b.x,
-            c.b.y,
-            c.b.z,
+            tidy(c.a.x),
+            tidy(c.a.y),
+            tidy(c.a.z),
+            tidy(c.b.x),
+            tidy(c.b.y),
+            tidy(c.b.z),
             c.radius_m
         );
     }

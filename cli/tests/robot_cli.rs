@@ -1,5 +1,7 @@
 //! `sightline robot info` and `sightline robot fk`, run as the real binary.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failed fixture write is a failed test
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
