@@ -734,6 +734,8 @@ impl OccupancyMap {
             rotation[(2, 0)] as f32,
         ];
         let mut last_hit = NO_KEY;
+        // The lower corner of `last_hit` in grid units; +∞ while there is none.
+        let mut last_lo = [f32::INFINITY; 3];
         let mut measured_count = 0usize;
         for v in 0..height {
             let row_factor = (v as f64 - k.cy) / k.fy;
@@ -761,14 +763,33 @@ impl OccupancyMap {
                 let gx = ox + (rx + cxx * f) * z;
                 let gy = oy + (ry + cxy * f) * z;
                 let gz = oz + (rz + cxz * f) * z;
+                // Fast path: inside the voxel the previous pixel landed in (no conversions).
+                if gx >= last_lo[0]
+                    && gx < last_lo[0] + 1.0
+                    && gy >= last_lo[1]
+                    && gy < last_lo[1] + 1.0
+                    && gz >= last_lo[2]
+                    && gz < last_lo[2] + 1.0
+                {
+                    scratch.above[u] = last_hit;
+                    continue;
+                }
                 if !(gx >= 0.0 && gy >= 0.0 && gz >= 0.0 && gx < nx && gy < ny && gz < nz) {
                     continue;
                 }
                 let key = u64::from(gx as u16)
                     | (u64::from(gy as u16) << 16)
                     | (u64::from(gz as u16) << 32);
+                let corner = [
+                    f32::from(key as u16),
+                    f32::from((key >> 16) as u16),
+                    f32::from((key >> 32) as u16),
+                ];
                 // Same voxel as the previous pixel or the pixel above: nothing new.
                 if key == last_hit || key == scratch.above[u] {
+                    last_hit = key;
+                    last_lo = corner;
+                    scratch.above[u] = key;
                     continue;
                 }
                 let screen = screen_all
@@ -787,6 +808,7 @@ impl OccupancyMap {
                     }
                 }
                 last_hit = key;
+                last_lo = corner;
                 scratch.above[u] = key;
                 let [x, y, z] = [
                     key as u32 & 0xFFFF,

@@ -101,7 +101,8 @@ pub struct SignedDistanceField {
     inside_offsets: Vec<(isize, [i32; 3], f32)>,
     occupied_cells: usize,
     line_f: Vec<f32>,
-    line_v: Vec<usize>,
+    line_h: Vec<f32>,
+    line_v: Vec<u32>,
     line_z: Vec<f32>,
 }
 
@@ -166,6 +167,7 @@ impl SignedDistanceField {
             inside_offsets,
             occupied_cells: 0,
             line_f: vec![0.0; longest],
+            line_h: vec![0.0; longest],
             line_v: vec![0; longest],
             line_z: vec![0.0; longest + 1],
             config,
@@ -188,8 +190,8 @@ impl SignedDistanceField {
             + self.squared.capacity() * 4
             + self.occupied.capacity()
             + self.inside_offsets.capacity() * std::mem::size_of::<(isize, [i32; 3], f32)>()
-            + (self.line_f.capacity() + self.line_z.capacity()) * 4
-            + self.line_v.capacity() * 8
+            + (self.line_f.capacity() + self.line_h.capacity() + self.line_z.capacity()) * 4
+            + self.line_v.capacity() * 4
     }
 
     /// Recomputes the whole field from `map`'s occupied cells.
@@ -254,62 +256,56 @@ impl SignedDistanceField {
     /// Felzenszwalb–Huttenlocher lower envelope along one strided line, in place.
     fn envelope_line(&mut self, base: usize, stride: usize, n: usize) {
         let f = &mut self.line_f[..n];
-        let mut any = false;
+        let mut first = usize::MAX;
         for (q, slot) in f.iter_mut().enumerate() {
             *slot = self.squared[base + q * stride];
-            any |= *slot < FAR;
+            if *slot < FAR && first == usize::MAX {
+                first = q;
+            }
         }
-        if !any {
+        if first == usize::MAX {
             return;
         }
-        let v = &mut self.line_v;
-        let zb = &mut self.line_z;
-        let mut k: usize = 0;
-        let mut count = 0usize;
-        for q in 0..n {
-            let fq = f[q];
-            if fq >= FAR {
+        // h[q] = f[q] + q², the parabola's height term; v the envelope's parabolas, z the
+        // boundaries between them (z[k + 1] = +∞ is the sentinel after the last).
+        let h = &mut self.line_h[..n];
+        for (q, (h, &f)) in h.iter_mut().zip(f.iter()).enumerate() {
+            *h = f + (q * q) as f32;
+        }
+        let v = &mut self.line_v[..n];
+        let z = &mut self.line_z[..n + 1];
+        let mut k = 0usize;
+        v[0] = first as u32;
+        z[0] = f32::NEG_INFINITY;
+        z[1] = f32::INFINITY;
+        for q in first + 1..n {
+            if f[q] >= FAR {
                 continue;
             }
-            let qf = q as f32;
-            if count == 0 {
-                v[0] = q;
-                zb[0] = f32::NEG_INFINITY;
-                count = 1;
-                k = 0;
-                continue;
-            }
+            let hq = h[q];
             loop {
-                let vk = v[k];
-                let vkf = vk as f32;
-                let s = ((fq + qf * qf) - (f[vk] + vkf * vkf)) / (2.0 * (qf - vkf));
-                if s <= zb[k] && k > 0 {
-                    k -= 1;
-                    continue;
-                }
-                if s <= zb[k] {
-                    // k == 0 and the new parabola dominates everywhere: replace it.
-                    v[0] = q;
-                    zb[0] = f32::NEG_INFINITY;
-                    count = 1;
+                let p = v[k] as usize;
+                let s = (hq - h[p]) / (2 * (q - p)) as f32;
+                if s > z[k] {
+                    k += 1;
+                    v[k] = q as u32;
+                    z[k] = s;
+                    z[k + 1] = f32::INFINITY;
                     break;
                 }
-                k += 1;
-                v[k] = q;
-                zb[k] = s;
-                count = k + 1;
-                break;
+                // z[0] is −∞, so k > 0 here.
+                k -= 1;
             }
         }
         let mut k = 0usize;
         for q in 0..n {
             let qf = q as f32;
-            while k + 1 < count && zb[k + 1] < qf {
+            while z[k + 1] < qf {
                 k += 1;
             }
-            let vk = v[k];
-            let dv = qf - vk as f32;
-            self.squared[base + q * stride] = dv * dv + f[vk];
+            let p = v[k] as usize;
+            let dq = q.abs_diff(p);
+            self.squared[base + q * stride] = (dq * dq) as f32 + f[p];
         }
     }
 
