@@ -354,6 +354,31 @@ mod tests {
     }
 
     #[test]
+    fn a_feed_forward_into_a_limit_brakes_before_it() {
+        let mut a = arm(&[0.5, 0.0]);
+        // The target sits on the limit and keeps moving outwards: only the limit braking
+        // keeps the joint from running into the limit at speed.
+        a.command(&[1.0, 0.0], Some(&[1.5, 0.0])).unwrap();
+        for _ in 0..2000 {
+            let before = a.velocities()[0];
+            a.step(0.001);
+            let (x, v) = (a.positions()[0], a.velocities()[0]);
+            assert!(
+                (v - before).abs() <= 10.0 * 0.001 * (1.0 + 1e-9),
+                "acceleration at x = {x}"
+            );
+            if x == 1.0 {
+                assert!(
+                    v <= 10.0 * 0.001 * (1.0 + 1e-9),
+                    "pressing on the limit at {v} rad/s"
+                );
+            }
+        }
+        assert!((a.positions()[0] - 1.0).abs() < 1e-9);
+        assert!(a.is_at_rest());
+    }
+
+    #[test]
     fn stop_decelerates_at_the_limit_and_holds() {
         let mut a = arm(&[-0.9, -1.9]);
         a.command_position(&[0.9, 1.9]).unwrap();
