@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod codec;
+mod detect;
 mod exit;
 mod robot;
 mod robot_ik;
@@ -30,6 +31,8 @@ enum Command {
     Robot(robot::Args),
     /// Depth codecs: compression ratio and speed on 16-bit depth PNGs.
     Codec(codec::Args),
+    /// Fiducials: find AprilTag 36h11 tags in a PNG, print ids, corners and poses.
+    Detect(detect::Args),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +41,7 @@ fn main() -> ExitCode {
         Command::Wire(args) => wire::run(args),
         Command::Robot(args) => robot::run(args),
         Command::Codec(args) => codec::run(args),
+        Command::Detect(args) => detect::run(args),
     };
     exit::report(result)
 }
