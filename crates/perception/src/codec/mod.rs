@@ -150,10 +150,8 @@ impl DepthEncoder {
         out.clear();
         match codec {
             DepthCodec::Raw => {
-                out.reserve(pixels.len() * 2);
-                for pixel in pixels {
-                    out.extend_from_slice(&pixel.to_le_bytes());
-                }
+                let bytes = raw_bytes(pixels, &mut self.scratch);
+                out.extend_from_slice(bytes);
             }
             DepthCodec::Rvl => rvl::encode_into(pixels, out),
             DepthCodec::Zstd => {
@@ -246,8 +244,12 @@ impl DepthDecoder {
                         expected_bytes: out.len() * 2,
                     });
                 }
-                for (pixel, bytes) in out.iter_mut().zip(payload.chunks_exact(2)) {
-                    *pixel = u16::from_le_bytes([bytes[0], bytes[1]]);
+                let bytes: &mut [u8] = bytemuck::cast_slice_mut(out);
+                bytes.copy_from_slice(payload);
+                if cfg!(target_endian = "big") {
+                    for pixel in out.iter_mut() {
+                        *pixel = u16::from_le(*pixel);
+                    }
                 }
                 Ok(())
             }
