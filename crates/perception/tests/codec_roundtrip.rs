@@ -14,6 +14,14 @@ fn round_trip_all(pixels: &[u16]) {
     let mut back = vec![0u16; pixels.len()];
     for codec in DepthCodec::ALL {
         encoder.encode_into(codec, pixels, &mut payload).unwrap();
+        if codec == DepthCodec::Rvl {
+            let bound = sightline_perception::codec::rvl::max_encoded_len(pixels.len());
+            assert!(
+                payload.len() <= bound,
+                "RVL {} bytes over its bound {bound}",
+                payload.len()
+            );
+        }
         back.fill(0xBEEF);
         decoder.decode_into(codec, &payload, &mut back).unwrap();
         assert_eq!(back, pixels, "{codec} round trip");

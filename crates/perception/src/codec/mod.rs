@@ -426,6 +426,33 @@ mod tests {
     }
 
     #[test]
+    fn zstd_frames_with_large_windows_are_refused() {
+        // An RVL stream of noise, zstd-compressed with a 1 MiB window: a decoder that took
+        // it would allocate that window. The frame's own size is what the window covers.
+        let pixels: Vec<u16> = (0..200_000u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 16) as u16 | 1)
+            .collect();
+        let mut rvl_stream = Vec::new();
+        rvl::encode_into(&pixels, &mut rvl_stream);
+        assert!(rvl_stream.len() > 1 << ZSTD_WINDOW_LOG);
+        let mut compressor = zstd::bulk::Compressor::new(1).unwrap();
+        compressor.set_parameter(CParameter::WindowLog(20)).unwrap();
+        let payload = compressor.compress(&rvl_stream).unwrap();
+        let mut out = vec![0u16; pixels.len()];
+        let result =
+            DepthDecoder::new()
+                .unwrap()
+                .decode_into(DepthCodec::RvlZstd, &payload, &mut out);
+        assert!(matches!(result, Err(CodecError::Zstd { .. })), "{result:?}");
+        // The same stream from our encoder decodes.
+        let ours = encode(DepthCodec::RvlZstd, &pixels).unwrap();
+        assert_eq!(
+            decode(DepthCodec::RvlZstd, &ours, pixels.len()).unwrap(),
+            pixels
+        );
+    }
+
+    #[test]
     fn names_parse_back() {
         for codec in DepthCodec::ALL {
             assert_eq!(codec.name().parse::<DepthCodec>().unwrap(), codec);

@@ -19,15 +19,14 @@
 
 use super::{CodecError, WordSource};
 
-/// The largest RVL stream, in bytes, that `pixel_count` pixels can produce.
+/// The largest RVL stream, in bytes, that `pixel_count` pixels can produce: just over 4
+/// bytes a pixel.
 ///
-/// Worst case per pixel: a value needs at most 6 nibbles (17-bit zig-zag delta), and a
-/// pixel can open a run of zeros and a run of valid pixels, each of at most 11 nibbles
-/// (32-bit lengths). The bound is loose but linear.
+/// Per pixel a value takes at most 6 nibbles (a 17-bit zig-zag delta). Every pair of runs
+/// but the first starts with at least one zero pixel, so a pair of runs costs at most 2
+/// nibbles a pixel it covers (runs of one pixel each); the first pair may add 2 more.
 pub fn max_encoded_len(pixel_count: usize) -> usize {
-    let nibbles = pixel_count
-        .saturating_mul(6 + 2 * 11)
-        .saturating_add(2 * 11);
+    let nibbles = pixel_count.saturating_mul(8).saturating_add(2 * 11);
     nibbles.div_ceil(8).saturating_mul(4)
 }
 
@@ -395,6 +394,35 @@ mod tests {
         let mut small = vec![0u16; 10];
         assert!(decode_into(&payload, &mut small).is_err());
         assert!(decode_into(&payload[..3], &mut out).is_err());
+    }
+
+    #[test]
+    fn adversarial_patterns_fit_the_bound() {
+        let patterns: [&dyn Fn(usize) -> u16; 4] = [
+            &|i| if i % 2 == 0 { 0 } else { 65535 },
+            &|i| if i % 2 == 0 { 1 } else { 65535 },
+            &|i| [0, 65535, 1][i % 3],
+            &|i| {
+                if i % 4 == 0 {
+                    0
+                } else {
+                    (i as u16).wrapping_mul(40503) | 1
+                }
+            },
+        ];
+        for pattern in patterns {
+            for n in [1usize, 2, 3, 7, 100, 4097] {
+                let pixels: Vec<u16> = (0..n).map(pattern).collect();
+                let mut payload = Vec::new();
+                encode_into(&pixels, &mut payload);
+                assert!(
+                    payload.len() <= max_encoded_len(n),
+                    "{} > {}",
+                    payload.len(),
+                    max_encoded_len(n)
+                );
+            }
+        }
     }
 
     #[test]
