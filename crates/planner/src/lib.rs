@@ -16,6 +16,7 @@ pub mod optimizer;
 pub mod pose;
 pub mod reach;
 pub mod rescale;
+pub mod step;
 pub mod terms;
 
 pub use config::{OptimizerConfig, SolverKind, UConfiguration};
@@ -23,6 +24,10 @@ pub use optimizer::{Objective, Optimizer, OptimizerOutput, SolveStatus};
 pub use pose::{PoseGradient, apply_delta};
 pub use reach::ReachabilityScore;
 pub use rescale::Cubic;
+pub use step::{
+    CameraMount, Command, DepthInput, FrameRejection, Planner, PlannerConfig, PlannerError,
+    StepIkOutcome, StepInput, StepOutput, StepTimings, TargetSighting,
+};
 pub use terms::TermValues;
 
 /// What can go wrong before or while optimising.

@@ -1,0 +1,567 @@
+//! One control step of the paper's planner (Fig. 3): decode the depth frames, place each in
+//! the world at its stamp, fuse them into the occupancy map (robot and target excluded),
+//! update the signed distance field, optimise the camera's pose change Δx_ee, and turn the
+//! goal pose into joints with the collision-aware IK.
+//!
+//! [`Planner::step`] is a plain function of its inputs and the planner's own state (the map,
+//! the joint history, the last target sighting). The lock-step evaluation and the planner
+//! service call the same function; only where the inputs come from differs.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+use sightline_ik::{IkError, IkOutcome, StepIk, StepIkConfig};
+use sightline_perception::{
+    CameraFrame, DepthCodec, DepthDecoder, DepthImage, Exclusion, JointHistory, MapConfig,
+    OccupancyMap, PerceptionError, PinholeIntrinsics, RangeLimits, SdfConfig, SignedDistanceField,
+    Sphere,
+};
+use sightline_robot::{Capsule, RobotModel};
+
+use crate::OptimizerError;
+use crate::config::OptimizerConfig;
+use crate::optimizer::Optimizer;
+use crate::reach::ReachabilityScore;
+use crate::terms::TermValues;
+
+/// Everything one planner reads, with documented defaults; unknown keys are rejected.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// The control period, seconds. The IK moves each joint at most v_max · step_s.
+    /// Default 0.05 (the paper's 50 ms).
+    pub step_s: f64,
+    /// How long the last target sighting is used once the target is lost, seconds; past it
+    /// the arm holds. `None` (the default) uses it for ever, as the paper does ("when the
+    /// target is missed ... we use the most recent target position").
+    pub target_hold_s: Option<f64>,
+    /// Points within this distance of the robot's own capsules are not obstacles, metres.
+    /// Default 0.05.
+    pub robot_margin_m: f64,
+    /// Points within this distance of the target's centre are not obstacles, metres.
+    /// Default 0.15 (the 8 cm cube's half-diagonal is 7 cm; the rest absorbs pose noise).
+    pub target_exclusion_radius_m: f64,
+    /// A frame whose stamp lies this far outside the joint history is not fused (its
+    /// camera pose would be a guess), milliseconds. Default 30.
+    pub joint_history_tolerance_ms: f64,
+    /// Joint states kept for interpolation at frame stamps. Default 64 (a quarter second
+    /// of a 250 Hz bridge).
+    pub joint_history_len: usize,
+    pub map: MapConfig,
+    pub sdf: SdfConfig,
+    pub optimizer: OptimizerConfig,
+    pub ik: StepIkConfig,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            step_s: 0.05,
+            target_hold_s: None,
+            robot_margin_m: 0.05,
+            target_exclusion_radius_m: 0.15,
+            joint_history_tolerance_ms: 30.0,
+            joint_history_len: 64,
+            map: MapConfig::default(),
+            sdf: SdfConfig::default(),
+            optimizer: OptimizerConfig::default(),
+            ik: StepIkConfig::default(),
+        }
+    }
+}
+
+/// What can stop the planner from being built or from stepping at all (bad frames and
+/// missing data are not errors: they are reported in [`StepOutput`] and the arm holds).
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    #[error("planner configuration: {field}: {reason}")]
+    InvalidConfig { field: &'static str, reason: String },
+    #[error("camera mount link `{link}` is not a link of the robot model: {source}")]
+    UnknownMountLink {
+        link: String,
+        #[source]
+        source: sightline_robot::RobotError,
+    },
+    #[error("joint state has {got} positions, the model has {expected} joints")]
+    JointCount { expected: usize, got: usize },
+    #[error("joint state is not finite")]
+    NonFiniteJoints,
+    #[error(transparent)]
+    Optimizer(#[from] OptimizerError),
+    #[error(transparent)]
+    Ik(#[from] IkError),
+    #[error(transparent)]
+    Perception(#[from] PerceptionError),
+    #[error(transparent)]
+    Robot(#[from] sightline_robot::RobotError),
+}
+
+/// Where a camera is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraMount {
+    /// Fixed in the world.
+    World { world_from_camera: Isometry3<f64> },
+    /// On a robot link; the camera's pose at a stamp is FK of the joints at that stamp.
+    RobotLink {
+        link: String,
+        link_from_camera: Isometry3<f64>,
+    },
+}
+
+/// One encoded depth frame, as it came off the wire.
+#[derive(Debug, Clone, Copy)]
+pub struct DepthInput<'a> {
+    pub camera_id: &'a str,
+    /// Capture time on the planner's clock, ns.
+    pub stamp_ns: i64,
+    pub intrinsics: PinholeIntrinsics,
+    pub depth_scale_m: f64,
+    pub range: RangeLimits,
+    pub codec: DepthCodec,
+    pub payload: &'a [u8],
+    pub mount: &'a CameraMount,
+}
+
+/// A camera saw the target.
+#[derive(Debug, Clone, Copy)]
+pub struct TargetSighting<'a> {
+    /// Capture time on the planner's clock, ns.
+    pub stamp_ns: i64,
+    pub camera_from_target: Isometry3<f64>,
+    pub mount: &'a CameraMount,
+}
+
+/// Everything one step reads.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInput<'a> {
+    /// The step's time on the planner's clock, ns.
+    pub stamp_ns: i64,
+    /// The arm's measured joint positions at `stamp_ns`, in the model's joint order.
+    pub joint_positions: &'a [f64],
+    /// Frames that arrived since the last step (any number of cameras).
+    pub frames: &'a [DepthInput<'a>],
+    /// The newest target sighting, if a camera saw the target since the last step.
+    pub target: Option<TargetSighting<'a>>,
+}
+
+/// What the planner tells the arm.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Go to these joints, arriving at about these velocities, one step from now.
+    Move {
+        positions: Vec<f64>,
+        velocities: Vec<f64>,
+    },
+    /// Hold where it is: the IK found no configuration, or there is no target yet.
+    Hold,
+}
+
+/// Why a frame was not fused.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FrameRejection {
+    /// The payload did not decode (truncated, inflated, wrong codec).
+    Decode(String),
+    /// The frame's stamp is outside the joint history, so an eye-in-hand camera's pose at
+    /// that stamp is unknown.
+    NoJointStateAtStamp { stamp_ns: i64 },
+    /// The map refused it (sizes, range limits, pose).
+    Map(String),
+}
+
+/// The IK's verdict for this step; `NotRun` when no goal was sent to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepIkOutcome {
+    Ran(IkOutcome),
+    NotRun,
+}
+
+impl StepIkOutcome {
+    pub fn is_ok(&self) -> bool {
+        matches!(self, Self::Ran(IkOutcome::Ok))
+    }
+}
+
+/// Wall-clock time of each stage, microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StepTimings {
+    pub decode_us: f64,
+    pub fusion_us: f64,
+    pub sdf_us: f64,
+    pub optimize_us: f64,
+    pub ik_us: f64,
+    pub total_us: f64,
+}
+
+/// What one step did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    pub step: u64,
+    pub command: Command,
+    pub ik: StepIkOutcome,
+    /// The objective's terms at the chosen pose (`None` when no optimisation ran).
+    pub terms: Option<TermValues>,
+    /// The camera pose handed to the IK.
+    pub world_from_camera_goal: Option<Isometry3<f64>>,
+    /// Whether a camera saw the target this step.
+    pub target_seen: bool,
+    /// The target position the step tracked (the newest sighting, possibly held).
+    pub target_in_world: Option<Point3<f64>>,
+    /// The arm's smallest clearance to the mapped obstacles at the measured joints, metres
+    /// (a lower bound, capped at the SDF's range).
+    pub nearest_obstacle_m: f64,
+    pub frames_fused: usize,
+    pub rejected_frames: Vec<(String, FrameRejection)>,
+    pub timings: StepTimings,
+}
+
+/// The planner: its configuration, the robot, the map and its distance field, the
+/// reachability score, and the little state a step carries over (joint history, target).
+pub struct Planner {
+    config: PlannerConfig,
+    model: RobotModel,
+    optimizer: Optimizer,
+    ik: StepIk,
+    map: OccupancyMap,
+    sdf: SignedDistanceField,
+    reach: Option<Box<dyn ReachabilityScore + Send>>,
+    history: JointHistory,
+    decoder: DepthDecoder,
+    /// Link indices of the camera mounts seen so far.
+    mount_links: HashMap<String, usize>,
+    fk_scratch: Vec<Isometry3<f64>>,
+    capsule_scratch: Vec<Capsule>,
+    /// The newest target sighting: its stamp and position in the world.
+    last_target: Option<(i64, Point3<f64>)>,
+    step: u64,
+}
+
+impl std::fmt::Debug for Planner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Planner")
+            .field("robot", &self.model.robot_name())
+            .field("step", &self.step)
+            .field("has_reach", &self.reach.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+fn micros(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e6
+}
+
+impl Planner {
+    /// A planner for `model` (its tip is the camera, its `world_from_base` placed).
+    /// `reach` is required when the configuration switches F_reach on.
+    pub fn new(
+        model: RobotModel,
+        config: PlannerConfig,
+        reach: Option<Box<dyn ReachabilityScore + Send>>,
+    ) -> Result<Self, PlannerError> {
+        let positive = |field, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(PlannerError::InvalidConfig {
+                    field,
+                    reason: format!("{value} is not a positive number"),
+                })
+            }
+        };
+        positive("step_s", config.step_s)?;
+        positive(
+            "target_exclusion_radius_m",
+            config.target_exclusion_radius_m,
+        )?;
+        positive(
+            "joint_history_tolerance_ms",
+            config.joint_history_tolerance_ms,
+        )?;
+        if !(config.robot_margin_m.is_finite() && config.robot_margin_m >= 0.0) {
+            return Err(PlannerError::InvalidConfig {
+                field: "robot_margin_m",
+                reason: format!("{} is not a non-negative number", config.robot_margin_m),
+            });
+        }
+        if let Some(hold) = config.target_hold_s {
+            positive("target_hold_s", hold)?;
+        }
+        if config.optimizer.reach.enabled && reach.is_none() {
+            return Err(OptimizerError::MissingReachability.into());
+        }
+        let optimizer = Optimizer::new(config.optimizer.clone())?;
+        let ik = StepIk::new(model.clone(), config.ik.clone())?;
+        let map = OccupancyMap::new(config.map.clone())?;
+        let sdf = SignedDistanceField::new(&map, config.sdf.clone())?;
+        Ok(Self {
+            fk_scratch: vec![Isometry3::identity(); model.num_links()],
+            capsule_scratch: Vec::new(),
+            history: JointHistory::new(config.joint_history_len),
+            decoder: DepthDecoder::new().map_err(PerceptionError::from)?,
+            mount_links: HashMap::new(),
+            last_target: None,
+            step: 0,
+            config,
+            model,
+            optimizer,
+            ik,
+            map,
+            sdf,
+            reach,
+        })
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.config
+    }
+
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    pub fn map(&self) -> &OccupancyMap {
+        &self.map
+    }
+
+    pub fn sdf(&self) -> &SignedDistanceField {
+        &self.sdf
+    }
+
+    /// Records a measured joint state (the service calls this for every state the bridge
+    /// publishes, so that frames can be placed at their own stamps). Returns false for a
+    /// state out of order, of the wrong length, or not finite.
+    pub fn record_joint_state(&mut self, stamp_ns: i64, positions: &[f64]) -> bool {
+        positions.len() == self.model.dof() && self.history.push(stamp_ns, positions)
+    }
+
+    /// Forgets the map, the target and the joint history (e.g. between evaluation tests).
+    pub fn reset(&mut self) -> Result<(), PlannerError> {
+        self.map.clear();
+        self.sdf.update(&self.map)?;
+        self.history = JointHistory::new(self.config.joint_history_len);
+        self.last_target = None;
+        self.step = 0;
+        Ok(())
+    }
+
+    /// The world pose of a camera mount at joints `q`.
+    fn world_from_camera(
+        &mut self,
+        mount: &CameraMount,
+        q: &[f64],
+    ) -> Result<Isometry3<f64>, PlannerError> {
+        match mount {
+            CameraMount::World { world_from_camera } => Ok(*world_from_camera),
+            CameraMount::RobotLink {
+                link,
+                link_from_camera,
+            } => {
+                let index = match self.mount_links.get(link) {
+                    Some(index) => *index,
+                    None => {
+                        let index = self.model.link_index(link).map_err(|source| {
+                            PlannerError::UnknownMountLink {
+                                link: link.clone(),
+                                source,
+                            }
+                        })?;
+                        self.mount_links.insert(link.clone(), index);
+                        index
+                    }
+                };
+                self.model.fk_all_in_world(q, &mut self.fk_scratch)?;
+                Ok(self.fk_scratch[index] * link_from_camera)
+            }
+        }
+    }
+
+    /// The joints at `stamp_ns`, from the history.
+    fn joints_at(&self, stamp_ns: i64) -> Option<Vec<f64>> {
+        let tolerance_ns = (self.config.joint_history_tolerance_ms * 1e6) as i64;
+        self.history.at(stamp_ns, tolerance_ns)
+    }
+
+    /// One control step.
+    pub fn step(&mut self, input: &StepInput<'_>) -> Result<StepOutput, PlannerError> {
+        let started = Instant::now();
+        let q = input.joint_positions;
+        if q.len() != self.model.dof() {
+            return Err(PlannerError::JointCount {
+                expected: self.model.dof(),
+                got: q.len(),
+            });
+        }
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(PlannerError::NonFiniteJoints);
+        }
+        // The step's own joint state belongs in the history too (it may already be there).
+        self.history.push(input.stamp_ns, q);
+        let step = self.step;
+        self.step += 1;
+        let mut timings = StepTimings::default();
+
+        // The target: a new sighting is placed in the world with its camera's pose at the
+        // sighting's stamp.
+        let mut target_seen = false;
+        if let Some(sighting) = &input.target
+            && let Some(q_then) = self.joints_at(sighting.stamp_ns)
+        {
+            let world_from_camera = self.world_from_camera(sighting.mount, &q_then)?;
+            let target = world_from_camera * sighting.camera_from_target;
+            let position = Point3::from(target.translation.vector);
+            if position.coords.iter().all(|v| v.is_finite()) {
+                self.last_target = Some((sighting.stamp_ns, position));
+                target_seen = true;
+            }
+        }
+
+        // Decode and fuse every frame at its own stamp's camera pose.
+        let mut rejected_frames = Vec::new();
+        let mut frames_fused = 0;
+        for frame in input.frames {
+            let t = Instant::now();
+            let mut pixels = vec![0u16; frame.intrinsics.pixel_count()];
+            let decoded = self
+                .decoder
+                .decode_into(frame.codec, frame.payload, &mut pixels);
+            timings.decode_us += micros(t);
+            if let Err(e) = decoded {
+                rejected_frames.push((
+                    frame.camera_id.to_owned(),
+                    FrameRejection::Decode(e.to_string()),
+                ));
+                continue;
+            }
+            let t = Instant::now();
+            let Some(q_then) = self.joints_at(frame.stamp_ns) else {
+                rejected_frames.push((
+                    frame.camera_id.to_owned(),
+                    FrameRejection::NoJointStateAtStamp {
+                        stamp_ns: frame.stamp_ns,
+                    },
+                ));
+                continue;
+            };
+            let world_from_camera = self.world_from_camera(frame.mount, &q_then)?;
+            self.model.fk_all_in_world(&q_then, &mut self.fk_scratch)?;
+            self.capsule_scratch.resize(
+                self.model.num_capsules(),
+                Capsule {
+                    a: Point3::origin(),
+                    b: Point3::origin(),
+                    radius_m: 0.0,
+                },
+            );
+            self.model
+                .pose_capsules(&self.fk_scratch, &mut self.capsule_scratch)?;
+            let depth = match DepthImage::new(
+                frame.intrinsics.width,
+                frame.intrinsics.height,
+                frame.depth_scale_m,
+                pixels,
+            ) {
+                Ok(depth) => depth,
+                Err(e) => {
+                    rejected_frames.push((
+                        frame.camera_id.to_owned(),
+                        FrameRejection::Map(e.to_string()),
+                    ));
+                    continue;
+                }
+            };
+            let exclusion = Exclusion {
+                robot_capsules_in_world: &self.capsule_scratch,
+                robot_margin_m: self.config.robot_margin_m,
+                target: self.last_target.map(|(_, center_in_world)| Sphere {
+                    center_in_world,
+                    radius_m: self.config.target_exclusion_radius_m,
+                }),
+            };
+            let camera_frame = CameraFrame {
+                depth: &depth,
+                intrinsics: &frame.intrinsics,
+                world_from_camera,
+                range: frame.range,
+            };
+            match self.map.integrate_frame(&camera_frame, &exclusion) {
+                Ok(_) => frames_fused += 1,
+                Err(e) => rejected_frames.push((
+                    frame.camera_id.to_owned(),
+                    FrameRejection::Map(e.to_string()),
+                )),
+            }
+            timings.fusion_us += micros(t);
+        }
+
+        let t = Instant::now();
+        if frames_fused > 0 {
+            self.sdf.update(&self.map)?;
+        }
+        timings.sdf_us = micros(t);
+
+        let (nearest_obstacle_m, _) = self.ik.clearances(q, &self.sdf)?;
+
+        // The target to track: the newest sighting, unless it is older than the hold time.
+        let target_in_world = self.last_target.and_then(|(stamp, position)| {
+            let age_s = (input.stamp_ns - stamp) as f64 * 1e-9;
+            match self.config.target_hold_s {
+                Some(hold) if age_s > hold => None,
+                _ => Some(position),
+            }
+        });
+
+        let mut output = StepOutput {
+            step,
+            command: Command::Hold,
+            ik: StepIkOutcome::NotRun,
+            terms: None,
+            world_from_camera_goal: None,
+            target_seen,
+            target_in_world,
+            nearest_obstacle_m,
+            frames_fused,
+            rejected_frames,
+            timings,
+        };
+        let Some(target) = target_in_world else {
+            output.timings.total_us = micros(started);
+            return Ok(output);
+        };
+
+        let t = Instant::now();
+        self.model.fk_all_in_world(q, &mut self.fk_scratch)?;
+        let world_from_camera = self.fk_scratch[self.model.tip_index()];
+        let reach = self.reach.as_deref().map(|r| r as &dyn ReachabilityScore);
+        let solution = self
+            .optimizer
+            .solve(&world_from_camera, &target, &self.sdf, reach)?;
+        output.timings.optimize_us = micros(t);
+        output.terms = Some(solution.terms);
+        output.world_from_camera_goal = Some(solution.world_from_camera_goal);
+
+        let t = Instant::now();
+        let ik = self.ik.solve(
+            q,
+            &solution.world_from_camera_goal,
+            &self.sdf,
+            self.config.step_s,
+        )?;
+        output.timings.ik_us = micros(t);
+        output.ik = StepIkOutcome::Ran(ik.outcome);
+        if ik.outcome.is_ok() {
+            let velocities =
+                ik.q.iter()
+                    .zip(q)
+                    .map(|(next, now)| (next - now) / self.config.step_s)
+                    .collect();
+            output.command = Command::Move {
+                positions: ik.q,
+                velocities,
+            };
+        }
+        output.timings.total_us = micros(started);
+        Ok(output)
+    }
+}
