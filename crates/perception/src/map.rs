@@ -66,6 +66,8 @@ const BLOCK_VOXELS: usize = 512;
 const UNKNOWN: i16 = i16::MIN;
 const LOG_ODDS_SCALE: f32 = 1000.0;
 const NO_BLOCK: u32 = u32::MAX;
+/// The most blocks a box may span (a 64 MiB index; about 200 m³ at 2 cm).
+pub const MAX_BLOCKS: usize = 1 << 24;
 /// A packed voxel key (x | y << 16 | z << 32) that no voxel has.
 const NO_KEY: u64 = u64::MAX;
 
@@ -134,6 +136,18 @@ impl MapConfig {
                     format!("axis {axis} would need {voxels} voxels (at most 16384)"),
                 );
             }
+        }
+        let blocks: f64 = (0..3)
+            .map(|axis| {
+                let extent = self.workspace_max_m[axis] - self.workspace_min_m[axis];
+                ((extent / self.resolution_m) / f64::from(BLOCK_SIDE)).ceil()
+            })
+            .product();
+        if blocks > MAX_BLOCKS as f64 {
+            return bad(
+                "resolution_m",
+                format!("the box would need {blocks} blocks of 8³ voxels (at most {MAX_BLOCKS})"),
+            );
         }
         let in_range = |v: f32| v.is_finite() && v.abs() < 30.0;
         if !(in_range(self.log_odds_hit) && self.log_odds_hit > 0.0) {
@@ -999,6 +1013,13 @@ mod tests {
         config.resolution_m = 0.05;
         config.log_odds_miss = 0.3;
         assert!(OccupancyMap::new(config).is_err());
+        let huge = MapConfig {
+            workspace_min_m: [-100.0; 3],
+            workspace_max_m: [100.0; 3],
+            resolution_m: 0.02,
+            ..MapConfig::default()
+        };
+        assert!(OccupancyMap::new(huge).is_err());
         let json = r#"{"resolution_m": 0.02, "bogus": 1}"#;
         assert!(serde_json::from_str::<MapConfig>(json).is_err());
     }

@@ -84,6 +84,9 @@ pub struct ConeClearance {
 
 const FAR: f32 = 1.0e20;
 
+/// The most cells the dense field takes (about 290 MiB): the scenario box at 1 cm is 31.5 M.
+pub const MAX_CELLS: usize = 1 << 25;
+
 /// The signed distance field. Build with [`SignedDistanceField::new`], refresh each step
 /// with [`SignedDistanceField::update`], query through [`DistanceField`].
 pub struct SignedDistanceField {
@@ -134,6 +137,16 @@ impl SignedDistanceField {
         let d = map.dims();
         let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
         let cells = dims[0] * dims[1] * dims[2];
+        if cells > MAX_CELLS {
+            return Err(PerceptionError::InvalidConfig {
+                field: "resolution_m",
+                reason: format!(
+                    "a dense field over {}×{}×{} cells is over the limit of {MAX_CELLS}; use a \
+                     coarser map or a smaller box",
+                    dims[0], dims[1], dims[2]
+                ),
+            });
+        }
         let r = map.resolution_m();
         let box_min_m = map.origin_m().coords;
         let box_max_m =
