@@ -330,6 +330,8 @@ impl StepIk {
         let mut rows: Vec<DVector<f64>> = Vec::new();
         let mut bounds: Vec<f64> = Vec::new();
         let mut collision_row_active = false;
+        // Iterations in a row that bettered the score by less than 1 %.
+        let mut slow_iterations = 0;
         loop {
             if self.is_clear(&state) {
                 let score = self.score(&state);
@@ -468,8 +470,16 @@ impl StepIk {
                 largest_step = largest_step.max((next - q[i]).abs());
                 q[i] = next;
             }
+            let previous_score = self.score(&state);
             state = self.evaluate(&q, world_from_camera_goal, field, &mut scratch)?;
-            if largest_step < 1e-10 {
+            // A bound or a collision row holds the iterate and the error no longer falls:
+            // more iterations would not change the verdict.
+            if self.score(&state) > 0.99 * previous_score {
+                slow_iterations += 1;
+            } else {
+                slow_iterations = 0;
+            }
+            if largest_step < 1e-7 || slow_iterations >= 2 {
                 // Stalled: nothing more to gain. Record this iterate if it qualifies.
                 if self.is_clear(&state) {
                     let score = self.score(&state);
