@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod codec;
 mod detect;
+mod eval;
 mod exit;
 mod robot;
 mod robot_ik;
@@ -33,6 +34,8 @@ enum Command {
     Codec(codec::Args),
     /// Fiducials: find AprilTag 36h11 tags in a PNG, print ids, corners and poses.
     Detect(detect::Args),
+    /// Lock-step evaluation: the paper's Tables I and II, beside the paper's numbers.
+    Eval(eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
         Command::Robot(args) => robot::run(args),
         Command::Codec(args) => codec::run(args),
         Command::Detect(args) => detect::run(args),
+        Command::Eval(args) => eval::run(args),
     };
     exit::report(result)
 }

@@ -97,6 +97,8 @@ pub struct StepRecord {
     /// Nearest ground-truth obstacle distance over the step's substeps (m); `None` without
     /// obstacles.
     pub nearest_obstacle_m: Option<f64>,
+    /// Which obstacle that was (the colliding one when `collided`).
+    pub nearest_obstacle_id: Option<u32>,
     /// The step ended in a collision.
     pub collided: bool,
 }
@@ -203,6 +205,7 @@ mod tests {
             ik,
             terms: None,
             nearest_obstacle_m: Some(1.0 - f64::from(step) * 0.01),
+            nearest_obstacle_id: Some(0),
             collided,
         }
     }

@@ -7,7 +7,8 @@
 //! frame allocates nothing.
 
 use nalgebra::{Isometry3, Vector3};
-use rand::Rng;
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use sightline_robot::Capsule;
 
@@ -182,11 +183,16 @@ impl Renderer {
     }
 
     /// Applies holes, noise, range limits and quantisation.
-    fn finish<R: Rng>(&mut self, mut noise: Option<&mut R>) {
+    fn finish<R: Rng>(&mut self, noise: Option<&mut R>) {
         let s = &self.sensor;
         let min_cos = s.min_incidence_cos as f32;
         let scale = 1.0 / s.depth_scale_m;
         let noisy = s.noise_a_m > 0.0 || s.noise_b_per_m > 0.0;
+        // A fast generator for the per-pixel draws, seeded from the caller's stream.
+        let mut fast = match noise {
+            Some(rng) if noisy => Some(SmallRng::from_rng(rng)),
+            _ => None,
+        };
         for ((out, &z), &cos) in self
             .image
             .pixels_mut()
@@ -199,7 +205,7 @@ impl Renderer {
                 continue;
             }
             let mut z = f64::from(z);
-            if noisy && let Some(rng) = noise.as_deref_mut() {
+            if let Some(rng) = fast.as_mut() {
                 let sigma = s.noise_a_m + s.noise_b_per_m * z * z;
                 let n: f64 = rng.sample(StandardNormal);
                 z += sigma * n;

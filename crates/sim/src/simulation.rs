@@ -559,13 +559,17 @@ impl Simulation {
         let substeps = self.file.timing.substeps;
         let dt = self.file.timing.step_s / f64::from(substeps);
         let mut nearest: Option<f64> = None;
+        let mut nearest_id: Option<u32> = None;
         let mut collided = false;
         for _ in 0..substeps {
             self.arm.step(dt);
             self.world.advance(dt);
             self.update_arm_geometry()?;
             if let Some(n) = nearest_obstacle(&self.capsules, &self.world.obstacles) {
-                nearest = Some(nearest.map_or(n.distance_m, |d| d.min(n.distance_m)));
+                if nearest.is_none_or(|d| n.distance_m < d) {
+                    nearest = Some(n.distance_m);
+                    nearest_id = Some(n.obstacle_id);
+                }
                 if n.distance_m <= 0.0 {
                     collided = true;
                     break;
@@ -583,6 +587,7 @@ impl Simulation {
             ik: report.ik,
             terms: report.terms,
             nearest_obstacle_m: nearest,
+            nearest_obstacle_id: nearest_id,
             collided,
         };
         self.recorder.record(record);

@@ -1,0 +1,174 @@
+//! The seam between the lock-step loop and whatever drives the arm.
+//!
+//! A [`Controller`] gets exactly what a planner gets off the wire (a
+//! [`sightline_sim::Observation`]: encoded depth frames with intrinsics and mounts, the
+//! wrist camera's marker detection, the joint state and the time) and answers with a joint
+//! command (or a hold), its per-step report and its stage timings. Plugging the planner's
+//! control step in is one call per step.
+
+use serde::{Deserialize, Serialize};
+use sightline_planner::config::UConfiguration;
+use sightline_sim::metrics::IkOutcome;
+use sightline_sim::{ArmCommand, Case, Observation, Simulation, StepReport};
+
+/// Time each stage of one control step took (µs), as the wire's `StageTimings`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimings {
+    pub decode_us: f64,
+    pub fusion_us: f64,
+    pub sdf_us: f64,
+    pub optimize_us: f64,
+    pub ik_us: f64,
+    pub total_us: f64,
+}
+
+/// A controller's answer to one observation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlOutput {
+    pub command: ArmCommand,
+    pub report: StepReport,
+    pub timings: StageTimings,
+}
+
+/// Drives the arm of one test, one step at a time.
+pub trait Controller {
+    fn step(&mut self, observation: &Observation) -> ControlOutput;
+}
+
+/// One test of the plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TestSpec {
+    pub case: Case,
+    pub configuration: UConfiguration,
+    pub seed: u64,
+}
+
+/// Errors making a controller.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot make a controller for {case} / {configuration:?} / seed {seed}: {message}")]
+pub struct ControllerError {
+    pub case: Case,
+    pub configuration: UConfiguration,
+    pub seed: u64,
+    pub message: String,
+}
+
+/// Makes a fresh controller for each test; shared by the worker threads.
+pub trait ControllerFactory: Sync {
+    /// A short name for reports ("planner", "hold", ...).
+    fn name(&self) -> &str;
+
+    /// A controller for `spec`, given the test's simulation at t = 0 (its robot model and
+    /// scenario).
+    fn make(
+        &self,
+        spec: &TestSpec,
+        sim: &Simulation,
+    ) -> Result<Box<dyn Controller>, ControllerError>;
+}
+
+/// Holds the arm still every step and runs no IK: the simulator's own cost and a floor for
+/// every metric.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct HoldStill;
+
+impl Controller for HoldStill {
+    fn step(&mut self, _observation: &Observation) -> ControlOutput {
+        ControlOutput {
+            command: ArmCommand::Hold,
+            report: StepReport {
+                ik: IkOutcome::NotRun,
+                terms: None,
+            },
+            timings: StageTimings::default(),
+        }
+    }
+}
+
+/// Sweeps each joint sinusoidally around its start (amplitude `amplitude_rad`, period
+/// `period_s`, phase shifted per joint): a scripted motion that moves the arm and its
+/// camera through the scene.
+#[derive(Debug, Clone)]
+pub struct ScriptedSweep {
+    pub start: Vec<f64>,
+    pub amplitude_rad: f64,
+    pub period_s: f64,
+}
+
+impl Controller for ScriptedSweep {
+    fn step(&mut self, observation: &Observation) -> ControlOutput {
+        let t = observation.stamp_ns as f64 * 1e-9;
+        let positions = self
+            .start
+            .iter()
+            .enumerate()
+            .map(|(i, q)| {
+                let phase = std::f64::consts::TAU * (t / self.period_s + i as f64 / 7.0);
+                q + self.amplitude_rad * phase.sin()
+            })
+            .collect();
+        ControlOutput {
+            command: ArmCommand::Move {
+                positions,
+                velocities: None,
+            },
+            report: StepReport {
+                ik: IkOutcome::NotRun,
+                terms: None,
+            },
+            timings: StageTimings::default(),
+        }
+    }
+}
+
+/// Factory for [`HoldStill`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct HoldStillFactory;
+
+impl ControllerFactory for HoldStillFactory {
+    fn name(&self) -> &str {
+        "hold"
+    }
+
+    fn make(
+        &self,
+        _spec: &TestSpec,
+        _sim: &Simulation,
+    ) -> Result<Box<dyn Controller>, ControllerError> {
+        Ok(Box::new(HoldStill))
+    }
+}
+
+/// Factory for [`ScriptedSweep`] from each test's initial joints.
+#[derive(Debug, Clone, Copy)]
+pub struct ScriptedSweepFactory {
+    pub amplitude_rad: f64,
+    pub period_s: f64,
+}
+
+impl Default for ScriptedSweepFactory {
+    fn default() -> Self {
+        ScriptedSweepFactory {
+            amplitude_rad: 0.3,
+            period_s: 4.0,
+        }
+    }
+}
+
+impl ControllerFactory for ScriptedSweepFactory {
+    fn name(&self) -> &str {
+        "scripted"
+    }
+
+    fn make(
+        &self,
+        _spec: &TestSpec,
+        sim: &Simulation,
+    ) -> Result<Box<dyn Controller>, ControllerError> {
+        Ok(Box::new(ScriptedSweep {
+            start: sim.joint_positions().to_vec(),
+            amplitude_rad: self.amplitude_rad,
+            period_s: self.period_s,
+        }))
+    }
+}

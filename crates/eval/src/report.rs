@@ -1,0 +1,307 @@
+//! Tables I and II in the paper's layout beside the paper's numbers, stage timings
+//! (median and p99), and the JSON summary.
+
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+use sightline_planner::config::UConfiguration;
+use sightline_sim::Case;
+
+use crate::run::{EvalRun, TestResult};
+
+/// The four numbers of one row of Tables I and II.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RowNumbers {
+    /// Tests that ended in a collision (of the row's tests).
+    pub collision_failures: u32,
+    /// Average elapsed steps.
+    pub elapsed_steps: f64,
+    /// Average over tests of each test's IK failure rate over its elapsed steps.
+    pub ik_failure_rate: f64,
+    /// Average over tests of each test's tracking rate over its elapsed steps.
+    pub tracking_rate: f64,
+}
+
+/// The paper's Tables I and II (50 tests per row).
+pub fn paper_numbers(case: Case, configuration: UConfiguration) -> Option<RowNumbers> {
+    use UConfiguration::{All, TrackOccl, TrackOcclCol, TrackOcclReach};
+    let row = |f: u32, e: f64, ik: f64, tr: f64| RowNumbers {
+        collision_failures: f,
+        elapsed_steps: e,
+        ik_failure_rate: ik,
+        tracking_rate: tr,
+    };
+    Some(match (case, configuration) {
+        (Case::Scenario1 { obstacles: 0 }, TrackOccl) => row(0, 100.0, 0.44, 0.82),
+        (Case::Scenario1 { obstacles: 0 }, TrackOcclCol) => row(0, 100.0, 0.41, 0.83),
+        (Case::Scenario1 { obstacles: 0 }, TrackOcclReach) => row(0, 100.0, 0.04, 0.98),
+        (Case::Scenario1 { obstacles: 0 }, All) => row(0, 100.0, 0.06, 0.97),
+        (Case::Scenario1 { obstacles: 1 }, TrackOccl) => row(41, 40.6, 0.32, 0.90),
+        (Case::Scenario1 { obstacles: 1 }, TrackOcclCol) => row(33, 53.7, 0.67, 0.88),
+        (Case::Scenario1 { obstacles: 1 }, TrackOcclReach) => row(43, 40.2, 0.05, 0.95),
+        (Case::Scenario1 { obstacles: 1 }, All) => row(9, 90.2, 0.17, 0.93),
+        (Case::Scenario1 { obstacles: 2 }, TrackOccl) => row(47, 39.6, 0.36, 0.91),
+        (Case::Scenario1 { obstacles: 2 }, TrackOcclCol) => row(30, 62.4, 0.64, 0.88),
+        (Case::Scenario1 { obstacles: 2 }, TrackOcclReach) => row(45, 44.2, 0.04, 0.93),
+        (Case::Scenario1 { obstacles: 2 }, All) => row(12, 92.1, 0.16, 0.91),
+        (Case::Scenario2Stop, TrackOccl) => row(3, 95.4, 0.74, 0.50),
+        (Case::Scenario2Stop, TrackOcclCol) => row(0, 100.0, 0.86, 0.77),
+        (Case::Scenario2Stop, TrackOcclReach) => row(0, 100.0, 0.10, 0.77),
+        (Case::Scenario2Stop, All) => row(0, 100.0, 0.06, 0.90),
+        (Case::Scenario2Move, TrackOccl) => row(6, 90.9, 0.55, 0.71),
+        (Case::Scenario2Move, TrackOcclCol) => row(1, 98.7, 0.72, 0.69),
+        (Case::Scenario2Move, TrackOcclReach) => row(0, 100.0, 0.11, 0.89),
+        (Case::Scenario2Move, All) => row(0, 100.0, 0.25, 0.90),
+        _ => return None,
+    })
+}
+
+/// One row: a case and a configuration over its seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub case: String,
+    pub configuration: UConfiguration,
+    pub label: String,
+    pub tests: u32,
+    pub ours: RowNumbers,
+    pub paper: Option<RowNumbers>,
+    /// Collision failures by the drawn speed of the nearest obstacle at the collision,
+    /// in bins of 0.1 m/s from 0.8 m/s (scenario 1's Fig. 7).
+    pub failures_by_speed: Vec<u32>,
+}
+
+/// Median and p99 of one stage over every step (µs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StageStats {
+    pub median_us: f64,
+    pub p99_us: f64,
+    pub samples: usize,
+}
+
+/// Every stage's statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stages {
+    pub decode: StageStats,
+    pub fusion: StageStats,
+    pub sdf: StageStats,
+    pub optimize: StageStats,
+    pub ik: StageStats,
+    pub step: StageStats,
+    /// The simulator's own work per step: rendering and encoding both cameras.
+    pub sim_render: StageStats,
+    pub sim_encode: StageStats,
+}
+
+/// The whole evaluation's numbers, as `--json` writes them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub controller: String,
+    pub resolution: [u32; 2],
+    pub seeds: Vec<u64>,
+    pub threads: usize,
+    pub wall_s: f64,
+    pub rows: Vec<Row>,
+    pub stages: Stages,
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let index = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[index.min(sorted.len() - 1)]
+}
+
+fn stats(mut values: Vec<f64>) -> StageStats {
+    values.retain(|v| v.is_finite());
+    values.sort_by(f64::total_cmp);
+    StageStats {
+        median_us: quantile(&values, 0.5),
+        p99_us: quantile(&values, 0.99),
+        samples: values.len(),
+    }
+}
+
+/// The row's numbers from its tests.
+pub fn row_numbers(tests: &[&TestResult]) -> RowNumbers {
+    let n = tests.len().max(1) as f64;
+    RowNumbers {
+        collision_failures: tests.iter().filter(|t| t.metrics.collided).count() as u32,
+        elapsed_steps: tests
+            .iter()
+            .map(|t| f64::from(t.metrics.elapsed_steps))
+            .sum::<f64>()
+            / n,
+        ik_failure_rate: tests.iter().map(|t| t.metrics.ik_failure_rate).sum::<f64>() / n,
+        tracking_rate: tests.iter().map(|t| t.metrics.tracking_rate).sum::<f64>() / n,
+    }
+}
+
+fn failures_by_speed(tests: &[&TestResult]) -> Vec<u32> {
+    let mut bins = vec![0u32; 4];
+    for t in tests.iter().filter(|t| t.metrics.collided) {
+        let speed = t
+            .records
+            .last()
+            .and_then(|r| r.nearest_obstacle_id)
+            .and_then(|id| t.obstacle_speeds_m_per_s.get(id as usize).copied());
+        if let Some(speed) = speed {
+            let bin = (((speed - 0.8) / 0.1).floor().max(0.0) as usize).min(bins.len() - 1);
+            bins[bin] += 1;
+        }
+    }
+    bins
+}
+
+/// Aggregates a run into rows (plan order of cases and configurations) and stage times.
+pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &[u64]) -> Summary {
+    let mut keys: Vec<(Case, UConfiguration)> = Vec::new();
+    for t in &run.tests {
+        let key = (t.spec.case, t.spec.configuration);
+        if !keys.contains(&key) {
+            keys.push(key);
+        }
+    }
+    let rows = keys
+        .iter()
+        .map(|&(case, configuration)| {
+            let tests: Vec<&TestResult> = run
+                .tests
+                .iter()
+                .filter(|t| t.spec.case == case && t.spec.configuration == configuration)
+                .collect();
+            Row {
+                case: case.name(),
+                configuration,
+                label: configuration.label().to_owned(),
+                tests: tests.len() as u32,
+                ours: row_numbers(&tests),
+                paper: paper_numbers(case, configuration),
+                failures_by_speed: failures_by_speed(&tests),
+            }
+        })
+        .collect();
+    let all = |f: &dyn Fn(&TestResult) -> Vec<f64>| stats(run.tests.iter().flat_map(f).collect());
+    let stages = Stages {
+        decode: all(&|t| t.timings.stages.iter().map(|s| s.decode_us).collect()),
+        fusion: all(&|t| t.timings.stages.iter().map(|s| s.fusion_us).collect()),
+        sdf: all(&|t| t.timings.stages.iter().map(|s| s.sdf_us).collect()),
+        optimize: all(&|t| t.timings.stages.iter().map(|s| s.optimize_us).collect()),
+        ik: all(&|t| t.timings.stages.iter().map(|s| s.ik_us).collect()),
+        step: all(&|t| t.timings.stages.iter().map(|s| s.total_us).collect()),
+        sim_render: all(&|t| t.timings.render_us.clone()),
+        sim_encode: all(&|t| t.timings.encode_us.clone()),
+    };
+    Summary {
+        controller: controller.to_owned(),
+        resolution,
+        seeds: seeds.to_vec(),
+        threads: run.threads,
+        wall_s: run.wall_s,
+        rows,
+        stages,
+    }
+}
+
+fn cell_f(ours: f64, paper: Option<f64>, decimals: usize) -> String {
+    match paper {
+        Some(p) => format!("{ours:>6.decimals$} ({p:>5.decimals$})"),
+        None => format!("{ours:>6.decimals$} (    -)"),
+    }
+}
+
+/// Tables I and II as text, each row "ours (paper)".
+pub fn format_tables(summary: &Summary) -> String {
+    let mut out = String::new();
+    type Table<'a> = (&'a str, &'a str, fn(&str) -> bool);
+    let tables: [Table<'_>; 2] = [
+        (
+            "Table I: scenario 1, obstacles passing between arm and target",
+            "# obst",
+            |c| c.starts_with("s1-"),
+        ),
+        (
+            "Table II: scenario 2, an obstacle stops in the line of sight",
+            "T",
+            |c| c.starts_with("s2-"),
+        ),
+    ];
+    for (title, first, belongs) in tables {
+        let rows: Vec<&Row> = summary.rows.iter().filter(|r| belongs(&r.case)).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        let _ = writeln!(out, "{title} (ours, paper's in brackets)");
+        let _ = writeln!(
+            out,
+            "{first:<7}| {:<35}| {:>16} | {:>16} | {:>16} | {:>16}",
+            "U", "collision fails", "elapsed steps", "IK failure rate", "tracking rate"
+        );
+        let _ = writeln!(out, "{}", "-".repeat(120));
+        let mut last_case = String::new();
+        for row in rows {
+            let case_cell = if row.case == last_case {
+                String::new()
+            } else {
+                match row.case.as_str() {
+                    "s2-stop" => "Stop".to_owned(),
+                    "s2-move" => "Move".to_owned(),
+                    c => c.trim_start_matches("s1-").to_owned(),
+                }
+            };
+            last_case = row.case.clone();
+            let p = row.paper;
+            let fails = match p {
+                Some(p) => format!(
+                    "{:>3}/{:<3} ({:>4})",
+                    row.ours.collision_failures, row.tests, p.collision_failures
+                ),
+                None => format!("{:>3}/{:<3} (   -)", row.ours.collision_failures, row.tests),
+            };
+            let _ = writeln!(
+                out,
+                "{case_cell:<7}| {:<35}| {fails:>16} | {:>16} | {:>16} | {:>16}",
+                row.label,
+                cell_f(row.ours.elapsed_steps, p.map(|p| p.elapsed_steps), 1),
+                cell_f(row.ours.ik_failure_rate, p.map(|p| p.ik_failure_rate), 2),
+                cell_f(row.ours.tracking_rate, p.map(|p| p.tracking_rate), 2),
+            );
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// The stage timing table.
+pub fn format_stages(summary: &Summary) -> String {
+    let s = &summary.stages;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "Stage times per step ({} controller, {}x{} cameras, {} threads, {:.0} s wall)",
+        summary.controller,
+        summary.resolution[0],
+        summary.resolution[1],
+        summary.threads,
+        summary.wall_s
+    );
+    let _ = writeln!(out, "{:<28}{:>12}{:>12}", "stage", "median ms", "p99 ms");
+    for (name, st) in [
+        ("decode", s.decode),
+        ("fusion", s.fusion),
+        ("SDF", s.sdf),
+        ("optimisation", s.optimize),
+        ("IK", s.ik),
+        ("whole step", s.step),
+        ("sim: render both cameras", s.sim_render),
+        ("sim: encode both cameras", s.sim_encode),
+    ] {
+        let _ = writeln!(
+            out,
+            "{name:<28}{:>12.3}{:>12.3}",
+            st.median_us / 1e3,
+            st.p99_us / 1e3
+        );
+    }
+    out
+}

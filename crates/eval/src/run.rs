@@ -1,0 +1,239 @@
+//! Running a plan of tests: one test per worker thread, results in plan order, identical for
+//! a seed whatever the thread count (only wall-clock timings differ).
+
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use sightline_planner::config::UConfiguration;
+use sightline_sim::metrics::{StepRecord, TestMetrics};
+use sightline_sim::{Case, ScenarioFile, SimError, SimOptions, Simulation};
+
+use crate::controller::{ControllerError, ControllerFactory, StageTimings, TestSpec};
+
+/// Errors of an evaluation run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("{case} / {configuration:?} / seed {seed}: {source}")]
+    Sim {
+        case: Case,
+        configuration: UConfiguration,
+        seed: u64,
+        source: SimError,
+    },
+    #[error(transparent)]
+    Controller(#[from] ControllerError),
+    #[error("cannot start {threads} worker threads: {message}")]
+    Threads { threads: usize, message: String },
+    #[error("an empty plan: no case, configuration or seed")]
+    EmptyPlan,
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct EvalPlan {
+    pub scenario: ScenarioFile,
+    pub sim_options: SimOptions,
+    pub cases: Vec<Case>,
+    pub configurations: Vec<UConfiguration>,
+    pub seeds: Vec<u64>,
+}
+
+impl EvalPlan {
+    /// The paper's experiment: five cases × four configurations × seeds 0–49.
+    pub fn paper(scenario: ScenarioFile) -> Self {
+        EvalPlan {
+            scenario,
+            sim_options: SimOptions::default(),
+            cases: Case::PAPER.to_vec(),
+            configurations: UConfiguration::ALL.to_vec(),
+            seeds: (0..50).collect(),
+        }
+    }
+
+    /// Every test, case-major then configuration then seed.
+    pub fn tests(&self) -> Vec<TestSpec> {
+        let mut out =
+            Vec::with_capacity(self.cases.len() * self.configurations.len() * self.seeds.len());
+        for &case in &self.cases {
+            for &configuration in &self.configurations {
+                for &seed in &self.seeds {
+                    out.push(TestSpec {
+                        case,
+                        configuration,
+                        seed,
+                    });
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Per-step wall-clock times of one test (µs): the controller's stages and the simulator's
+/// rendering and encoding. Not part of any result's equality.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TestTimings {
+    pub stages: Vec<StageTimings>,
+    pub render_us: Vec<f64>,
+    pub encode_us: Vec<f64>,
+    pub wall_s: f64,
+}
+
+/// One test's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestResult {
+    pub spec: TestSpec,
+    pub metrics: TestMetrics,
+    /// The obstacles' speeds as drawn (m/s), for the per-speed histogram.
+    pub obstacle_speeds_m_per_s: Vec<f64>,
+    pub records: Vec<StepRecord>,
+    #[serde(skip)]
+    pub timings: TestTimings,
+}
+
+impl TestResult {
+    /// Everything but the wall-clock timings: what must be equal run to run.
+    pub fn outcome(&self) -> (&TestSpec, &TestMetrics, &[f64], &[StepRecord]) {
+        (
+            &self.spec,
+            &self.metrics,
+            &self.obstacle_speeds_m_per_s,
+            &self.records,
+        )
+    }
+}
+
+/// Runs one test to its end.
+pub fn run_test(
+    plan: &EvalPlan,
+    spec: &TestSpec,
+    factory: &dyn ControllerFactory,
+) -> Result<TestResult, EvalError> {
+    let started = Instant::now();
+    let sim_error = |source| EvalError::Sim {
+        case: spec.case,
+        configuration: spec.configuration,
+        seed: spec.seed,
+        source,
+    };
+    let mut sim = Simulation::new(
+        &plan.scenario,
+        spec.case,
+        spec.seed,
+        plan.sim_options.clone(),
+    )
+    .map_err(sim_error)?;
+    let obstacle_speeds_m_per_s = sim
+        .world()
+        .obstacles
+        .iter()
+        .map(|o| o.nominal_speed_m_per_s)
+        .collect();
+    let mut controller = factory.make(spec, &sim)?;
+    let steps = plan.scenario.timing.steps as usize;
+    let mut timings = TestTimings {
+        stages: Vec::with_capacity(steps),
+        render_us: Vec::with_capacity(steps),
+        encode_us: Vec::with_capacity(steps),
+        wall_s: 0.0,
+    };
+    while !sim.finished() {
+        let observation = sim.observe().map_err(sim_error)?;
+        let output = controller.step(observation);
+        let sim_timings = sim.timings();
+        timings.render_us.push(sim_timings.render_us);
+        timings.encode_us.push(sim_timings.encode_us);
+        timings.stages.push(output.timings);
+        sim.apply(&output.command, output.report)
+            .map_err(sim_error)?;
+    }
+    timings.wall_s = started.elapsed().as_secs_f64();
+    Ok(TestResult {
+        spec: *spec,
+        metrics: sim.metrics(),
+        obstacle_speeds_m_per_s,
+        records: sim.into_records(),
+        timings,
+    })
+}
+
+/// How to run a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Worker threads (one test each at a time); 0 = one per core.
+    pub threads: usize,
+    pub progress: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            threads: 0,
+            progress: true,
+        }
+    }
+}
+
+/// Results of a whole plan, in plan order.
+#[derive(Debug, Clone)]
+pub struct EvalRun {
+    pub tests: Vec<TestResult>,
+    pub threads: usize,
+    pub wall_s: f64,
+}
+
+/// Runs every test of the plan on a pool of `options.threads` workers.
+pub fn run_plan(
+    plan: &EvalPlan,
+    factory: &dyn ControllerFactory,
+    options: RunOptions,
+) -> Result<EvalRun, EvalError> {
+    let specs = plan.tests();
+    if specs.is_empty() {
+        return Err(EvalError::EmptyPlan);
+    }
+    let threads = if options.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        options.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| EvalError::Threads {
+            threads,
+            message: e.to_string(),
+        })?;
+    let bar = if options.progress {
+        let bar = ProgressBar::new(specs.len() as u64);
+        if let Ok(style) = ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} tests, eta {eta} {msg}",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let started = Instant::now();
+    // One test per task: rayon keeps the output in plan order.
+    let tests: Result<Vec<TestResult>, EvalError> = pool.install(|| {
+        specs
+            .par_iter()
+            .with_max_len(1)
+            .map(|spec| {
+                let result = run_test(plan, spec, factory);
+                bar.inc(1);
+                result
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+    Ok(EvalRun {
+        tests: tests?,
+        threads,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
