@@ -39,22 +39,37 @@ fn scratch(name: &str) -> PathBuf {
 fn numbers_after(json: &str, key: &str) -> Vec<f64> {
     let start = json.find(&format!("\"{key}\":[")).expect(key) + key.len() + 4;
     let end = start + json[start..].find(']').unwrap();
-    json[start..end].split(',').map(|x| x.parse().unwrap()).collect()
+    json[start..end]
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect()
 }
 
 #[test]
 fn fk_json_is_exactly_position_and_quaternion_in_the_base_frame() {
     let urdf = iiwa();
     let out = sightline(&[
-        "robot", "fk", "--urdf", &urdf, "--base-link", "iiwa_link_0", "--tip-link", "iiwa_link_ee",
-        "--joints", "0,0,0,0,0,0,0", "--json",
+        "robot",
+        "fk",
+        "--urdf",
+        &urdf,
+        "--base-link",
+        "iiwa_link_0",
+        "--tip-link",
+        "iiwa_link_ee",
+        "--joints",
+        "0,0,0,0,0,0,0",
+        "--json",
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = stdout(&out);
     assert_exact_shape(text.trim());
     let p = numbers_after(&text, "position");
     let q = numbers_after(&text, "quaternion_xyzw");
-    assert!((p[0].abs() + p[1].abs() + (p[2] - 1.306).abs()) < 1e-12, "{p:?}");
+    assert!(
+        (p[0].abs() + p[1].abs() + (p[2] - 1.306).abs()) < 1e-12,
+        "{p:?}"
+    );
     assert_eq!(q, vec![0.0, 0.0, 0.0, 1.0]);
 }
 
@@ -63,8 +78,22 @@ fn assert_exact_shape(json: &str) {
     let rest = json.strip_prefix(r#"{"position":["#).expect(json);
     let (position, rest) = rest.split_once(r#"],"quaternion_xyzw":["#).expect(json);
     let quaternion = rest.strip_suffix("]}").expect(json);
-    assert_eq!(position.split(',').filter(|x| x.parse::<f64>().is_ok()).count(), 3, "{json}");
-    assert_eq!(quaternion.split(',').filter(|x| x.parse::<f64>().is_ok()).count(), 4, "{json}");
+    assert_eq!(
+        position
+            .split(',')
+            .filter(|x| x.parse::<f64>().is_ok())
+            .count(),
+        3,
+        "{json}"
+    );
+    assert_eq!(
+        quaternion
+            .split(',')
+            .filter(|x| x.parse::<f64>().is_ok())
+            .count(),
+        4,
+        "{json}"
+    );
 }
 
 #[test]
@@ -72,16 +101,39 @@ fn fk_bends_the_arm_and_all_links_lists_every_link() {
     let urdf = iiwa();
     // Joint 2 at +90°: the arm lies along +x (the DH convention of the shipped URDF).
     let out = sightline(&[
-        "robot", "fk", "--urdf", &urdf, "--base-link", "iiwa_link_0", "--tip-link", "iiwa_link_ee",
-        "--joints", "0,90,0,0,0,0,0", "--degrees", "--json", "--all-links",
+        "robot",
+        "fk",
+        "--urdf",
+        &urdf,
+        "--base-link",
+        "iiwa_link_0",
+        "--tip-link",
+        "iiwa_link_ee",
+        "--joints",
+        "0,90,0,0,0,0,0",
+        "--degrees",
+        "--json",
+        "--all-links",
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = stdout(&out);
     let p = numbers_after(&text, "position");
-    assert!((p[0] - 0.946).abs() < 1e-9 && p[1].abs() < 1e-9 && (p[2] - 0.36).abs() < 1e-9, "{p:?}");
+    assert!(
+        (p[0] - 0.946).abs() < 1e-9 && p[1].abs() < 1e-9 && (p[2] - 0.36).abs() < 1e-9,
+        "{p:?}"
+    );
     assert!(text.starts_with(r#"{"position":["#), "{text}");
-    for link in ["iiwa_link_0", "iiwa_link_4", "iiwa_link_ee", "camera_link", "camera_optical_frame"] {
-        assert!(text.contains(&format!(r#""name":"{link}""#)), "{link} missing: {text}");
+    for link in [
+        "iiwa_link_0",
+        "iiwa_link_4",
+        "iiwa_link_ee",
+        "camera_link",
+        "camera_optical_frame",
+    ] {
+        assert!(
+            text.contains(&format!(r#""name":"{link}""#)),
+            "{link} missing: {text}"
+        );
     }
 }
 
@@ -90,10 +142,24 @@ fn info_prints_chain_joints_limits_and_capsules() {
     let out = sightline(&["robot", "info", "--urdf", &iiwa()]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = stdout(&out);
-    assert!(text.contains("chain: iiwa_link_0 -> camera_optical_frame (11 links, 7 degrees of freedom)"), "{text}");
-    assert!(text.contains("iiwa_joint_4") && text.contains("120.0°"), "{text}");
-    assert!(text.contains("iiwa14.toml"), "the config beside the URDF is used: {text}");
-    assert!(text.contains("radius 0.0900") && text.contains("from capsule"), "{text}");
+    assert!(
+        text.contains(
+            "chain: iiwa_link_0 -> camera_optical_frame (11 links, 7 degrees of freedom)"
+        ),
+        "{text}"
+    );
+    assert!(
+        text.contains("iiwa_joint_4") && text.contains("120.0°"),
+        "{text}"
+    );
+    assert!(
+        text.contains("iiwa14.toml"),
+        "the config beside the URDF is used: {text}"
+    );
+    assert!(
+        text.contains("radius 0.0900") && text.contains("from capsule"),
+        "{text}"
+    );
     assert!(text.contains("self-collision:"), "{text}");
 }
 
@@ -105,27 +171,92 @@ fn bad_input_exits_with_status_2_and_names_the_problem() {
     std::fs::write(&malformed, "<robot name=\"x\"><link name=\"a\">").unwrap();
     let malformed = malformed.display().to_string();
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (vec!["robot", "info", "--urdf", "/nonexistent/robot.urdf"], "/nonexistent/robot.urdf"),
-        (vec!["robot", "info", "--urdf", &malformed], "malformed URDF"),
-        (vec!["robot", "fk", "--urdf", &urdf, "--tip-link", "iiwa_link_9", "--joints", "0,0,0,0,0,0,0"], "unknown link `iiwa_link_9`"),
-        (vec!["robot", "fk", "--urdf", &urdf, "--base-link", "iiwa_link_4", "--tip-link", "iiwa_link_2", "--joints", "0,0"], "swap"),
-        (vec!["robot", "fk", "--urdf", &urdf, "--joints", "0,0,0"], "expected 7 joint values"),
-        (vec!["robot", "fk", "--urdf", &urdf, "--joints", "0,0,x,0,0,0,0"], "`x`"),
-        (vec!["robot", "fk", "--urdf", &urdf, "--joints", "0,0,0,2.5,0,0,0", "--strict"], "iiwa_joint_4"),
+        (
+            vec!["robot", "info", "--urdf", "/nonexistent/robot.urdf"],
+            "/nonexistent/robot.urdf",
+        ),
+        (
+            vec!["robot", "info", "--urdf", &malformed],
+            "malformed URDF",
+        ),
+        (
+            vec![
+                "robot",
+                "fk",
+                "--urdf",
+                &urdf,
+                "--tip-link",
+                "iiwa_link_9",
+                "--joints",
+                "0,0,0,0,0,0,0",
+            ],
+            "unknown link `iiwa_link_9`",
+        ),
+        (
+            vec![
+                "robot",
+                "fk",
+                "--urdf",
+                &urdf,
+                "--base-link",
+                "iiwa_link_4",
+                "--tip-link",
+                "iiwa_link_2",
+                "--joints",
+                "0,0",
+            ],
+            "swap",
+        ),
+        (
+            vec!["robot", "fk", "--urdf", &urdf, "--joints", "0,0,0"],
+            "expected 7 joint values",
+        ),
+        (
+            vec!["robot", "fk", "--urdf", &urdf, "--joints", "0,0,x,0,0,0,0"],
+            "`x`",
+        ),
+        (
+            vec![
+                "robot",
+                "fk",
+                "--urdf",
+                &urdf,
+                "--joints",
+                "0,0,0,2.5,0,0,0",
+                "--strict",
+            ],
+            "iiwa_joint_4",
+        ),
         (vec!["robot", "fk", "--urdf", &urdf], "--joints"),
     ];
     for (args, needle) in cases {
         let out = sightline(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
-        assert!(stderr(&out).contains(needle), "{args:?}: stderr lacks `{needle}`: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains(needle),
+            "{args:?}: stderr lacks `{needle}`: {}",
+            stderr(&out)
+        );
     }
 }
 
 #[test]
 fn out_of_limit_values_warn_without_strict() {
-    let out = sightline(&["robot", "fk", "--urdf", &iiwa(), "--joints", "0,0,0,2.5,0,0,0", "--json"]);
+    let out = sightline(&[
+        "robot",
+        "fk",
+        "--urdf",
+        &iiwa(),
+        "--joints",
+        "0,0,0,2.5,0,0,0",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stderr(&out).contains("warning: joint `iiwa_joint_4` value 2.5 is outside its limit"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("warning: joint `iiwa_joint_4` value 2.5 is outside its limit"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
@@ -142,17 +273,40 @@ fn a_link_off_the_chain_is_bad_input() {
     )
     .unwrap();
     let urdf = urdf.display().to_string();
-    let out = sightline(&["robot", "fk", "--urdf", &urdf, "--base-link", "arm", "--tip-link", "head", "--joints", ""]);
+    let out = sightline(&[
+        "robot",
+        "fk",
+        "--urdf",
+        &urdf,
+        "--base-link",
+        "arm",
+        "--tip-link",
+        "head",
+        "--joints",
+        "",
+    ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("no chain from `arm` to `head`"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("no chain from `arm` to `head`"),
+        "{}",
+        stderr(&out)
+    );
     // With a named tip the chain works; the other branch is listed as not modelled.
     let out = sightline(&["robot", "info", "--urdf", &urdf, "--tip-link", "arm"]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stdout(&out).contains("not modelled (off the chain): head"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains("not modelled (off the chain): head"),
+        "{}",
+        stdout(&out)
+    );
     // Without a tip, two equally deep branches are ambiguous.
     let out = sightline(&["robot", "info", "--urdf", &urdf]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("cannot choose the tip link"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("cannot choose the tip link"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
@@ -171,7 +325,60 @@ fn missing_meshes_are_a_warning_for_fk() {
     let urdf = urdf.display().to_string();
     let out = sightline(&["robot", "fk", "--urdf", &urdf, "--joints", "0.25", "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stderr(&out).contains("warning: base: no collision shape"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("warning: base: no collision shape"),
+        "{}",
+        stderr(&out)
+    );
     assert_exact_shape(stdout(&out).trim());
-    assert_eq!(numbers_after(&stdout(&out), "position"), vec![0.0, 0.0, 0.25]);
+    assert_eq!(
+        numbers_after(&stdout(&out), "position"),
+        vec![0.0, 0.0, 0.25]
+    );
+}
+
+#[test]
+fn package_path_flag_finds_meshes_of_a_package_elsewhere() {
+    let dir = scratch("package_path");
+    let pkg = dir.join("share/tool_description/meshes");
+    std::fs::create_dir_all(&pkg).unwrap();
+    // A 0.1 m cube as an OBJ mesh.
+    let mut obj = String::new();
+    for x in [-0.05, 0.05] {
+        for y in [-0.05, 0.05] {
+            for z in [-0.05, 0.05] {
+                obj.push_str(&format!("v {x} {y} {z}\n"));
+            }
+        }
+    }
+    obj.push_str("f 1 2 3\nf 5 6 7\nf 2 4 8\n");
+    std::fs::write(pkg.join("tool.obj"), obj).unwrap();
+    let urdf = dir.join("urdf/tool.urdf");
+    std::fs::create_dir_all(urdf.parent().unwrap()).unwrap();
+    std::fs::write(
+        &urdf,
+        r#"<robot name="tool">
+  <link name="base"/>
+  <link name="tool"><collision><geometry><mesh filename="package://tool_description/meshes/tool.obj"/></geometry></collision></link>
+  <joint name="j" type="continuous"><parent link="base"/><child link="tool"/><axis xyz="0 0 1"/><limit effort="1" velocity="2"/></joint>
+</robot>"#,
+    )
+    .unwrap();
+    let urdf = urdf.display().to_string();
+    let share = dir.join("share").display().to_string();
+    let out = sightline(&["robot", "info", "--urdf", &urdf]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("package `tool_description`"),
+        "{}",
+        stderr(&out)
+    );
+    let out = sightline(&["robot", "info", "--urdf", &urdf, "--package-path", &share]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).is_empty(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("from bounding mesh"),
+        "{}",
+        stdout(&out)
+    );
 }
