@@ -78,7 +78,7 @@ impl Drive {
         }
     }
 
-    /// The degree of freedom it follows and d(joint value)/d(q[dof]).
+    /// The degree of freedom it follows and d(joint value)/d(`q[dof]`).
     #[inline]
     pub fn dof_and_gain(&self) -> (usize, f64) {
         match *self {
