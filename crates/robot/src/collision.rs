@@ -34,13 +34,7 @@ impl RobotModel {
         frame_from_links: &[Isometry3<f64>],
         capsules_in_frame: &mut [Capsule],
     ) -> Result<(), RobotError> {
-        if frame_from_links.len() != self.links.len() {
-            return Err(RobotError::BufferSize {
-                what: "link pose",
-                expected: self.links.len(),
-                got: frame_from_links.len(),
-            });
-        }
+        self.check_pose_buffer(frame_from_links)?;
         if capsules_in_frame.len() != self.capsules.len() {
             return Err(RobotError::BufferSize {
                 what: "capsule",

@@ -104,13 +104,7 @@ impl RobotModel {
         frame_from_links: &mut [Isometry3<f64>],
     ) -> Result<(), RobotError> {
         self.check_joint_count(q)?;
-        if frame_from_links.len() != self.links.len() {
-            return Err(RobotError::BufferSize {
-                what: "link pose",
-                expected: self.links.len(),
-                got: frame_from_links.len(),
-            });
-        }
+        self.check_pose_buffer(frame_from_links)?;
         frame_from_links[0] = *frame_from_base;
         for i in 1..self.steps.len() {
             let step = &self.steps[i];
@@ -217,13 +211,7 @@ impl RobotModel {
         out: &mut Matrix6xX<f64>,
     ) -> Result<(), RobotError> {
         self.check_jacobian_buffer(out)?;
-        if frame_from_links.len() != self.links.len() {
-            return Err(RobotError::BufferSize {
-                what: "link pose",
-                expected: self.links.len(),
-                got: frame_from_links.len(),
-            });
-        }
+        self.check_pose_buffer(frame_from_links)?;
         let path = self.path(link)?;
         out.fill(0.0);
         let p_link = frame_from_links[link].translation.vector;

@@ -424,6 +424,21 @@ impl RobotModel {
         self.world_from_base = world_from_base;
     }
 
+    /// Checks that a link-pose buffer has one entry per model link.
+    pub(crate) fn check_pose_buffer(
+        &self,
+        frame_from_links: &[Isometry3<f64>],
+    ) -> Result<(), RobotError> {
+        if frame_from_links.len() != self.links.len() {
+            return Err(RobotError::BufferSize {
+                what: "link pose",
+                expected: self.links.len(),
+                got: frame_from_links.len(),
+            });
+        }
+        Ok(())
+    }
+
     /// Checks `q`: its length and that every value is finite. Limits are not checked.
     pub fn check_joint_count(&self, q: &[f64]) -> Result<(), RobotError> {
         if q.len() != self.limits.len() {
