@@ -1,5 +1,7 @@
 //! Helpers shared by the integration tests.
 
+#![allow(dead_code)] // each test binary uses a subset of the helpers
+
 use sightline_robot::RobotModel;
 
 /// A small deterministic generator (no external dependency): uniform in [0, 1).
