@@ -122,6 +122,19 @@ impl CameraIntrinsics {
         Ok(())
     }
 
+    /// Checks that an image has this camera's size.
+    pub fn check_image_size(&self, width_px: u32, height_px: u32) -> Result<(), FiducialError> {
+        if width_px != self.width_px || height_px != self.height_px {
+            return Err(FiducialError::ImageSizeMismatch {
+                width: width_px,
+                height: height_px,
+                camera_width: self.width_px,
+                camera_height: self.height_px,
+            });
+        }
+        Ok(())
+    }
+
     /// The pixel a camera-frame point projects to, or `None` behind (or at) the camera.
     pub fn project(&self, point_in_camera: &Point3<f64>) -> Option<Vector2<f64>> {
         if point_in_camera.z <= 0.0 || !point_in_camera.z.is_finite() {

@@ -225,14 +225,7 @@ pub fn draw_target(
     camera.validate()?;
     options.validate()?;
     layout.validate()?;
-    if image.width() != camera.width_px || image.height() != camera.height_px {
-        return Err(FiducialError::ImageSizeMismatch {
-            width: image.width(),
-            height: image.height(),
-            camera_width: camera.width_px,
-            camera_height: camera.height_px,
-        });
-    }
+    camera.check_image_size(image.width(), image.height())?;
     let n_pixels = image.pixels().len();
     if let Some(o) = occluders
         && o.depth_m.len() != n_pixels

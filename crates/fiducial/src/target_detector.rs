@@ -74,14 +74,7 @@ impl TargetDetector {
         prior_camera_from_target: Option<&Isometry3<f64>>,
     ) -> Result<TargetObservation, FiducialError> {
         let camera = &self.config.camera;
-        if image.width() != camera.width_px || image.height() != camera.height_px {
-            return Err(FiducialError::ImageSizeMismatch {
-                width: image.width(),
-                height: image.height(),
-                camera_width: camera.width_px,
-                camera_height: camera.height_px,
-            });
-        }
+        camera.check_image_size(image.width(), image.height())?;
         let detections = self.detector.detect(image)?;
         let layout = &self.config.layout;
         let mut tags = Vec::with_capacity(detections.len());
