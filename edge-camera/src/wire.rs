@@ -1,0 +1,468 @@
+//! Between the simulator's types and the wire's: the world's ground truth as a
+//! `WorldState` and back, camera mounts, joint states in a model's joint order, and the
+//! camera's messages.
+//!
+//! The sim node publishes with [`world_state_from_world`]; a simulated camera rebuilds the
+//! scene with [`apply_world_state`]. A `WorldState` carries the target and the moving
+//! obstacles only: the floor and the static solids (the pedestal) come from the scenario
+//! file both sides load.
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use sightline_perception::{DepthCodec as Codec, PinholeIntrinsics, RangeLimits};
+use sightline_schemas::{
+    CameraInfo, CameraMount as WireMount, DepthCodec, Header, Intrinsics, JointState, Marker,
+    MarkerDetections, MarkerFamily, MountKind, Obstacle as WireObstacle, ShapeKind, WorldState,
+};
+use sightline_sim::{Body, CameraMount, Detection, Obstacle, Shape, World};
+
+/// The wire's name of the world frame.
+pub const WORLD_FRAME: &str = "world";
+
+/// Why a joint state does not fit the model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JointMismatch {
+    #[error("joint state of robot {robot:?} has no joint {joint:?}")]
+    MissingJoint { robot: String, joint: String },
+}
+
+/// A shape in the wire's convention: size.x radius (sphere, capsule), size.y half the
+/// segment length (capsule); a box's half extents.
+pub fn shape_to_wire(shape: &Shape) -> (ShapeKind, Vector3<f64>) {
+    match *shape {
+        Shape::Sphere { radius_m } => (ShapeKind::Sphere, Vector3::new(radius_m, 0.0, 0.0)),
+        Shape::Capsule {
+            radius_m,
+            half_length_m,
+        } => (
+            ShapeKind::Capsule,
+            Vector3::new(radius_m, half_length_m, 0.0),
+        ),
+        Shape::Box { half_extents_m } => (ShapeKind::Box, half_extents_m),
+    }
+}
+
+/// The wire's shape as the simulator's. The simulator has no cylinder: a cylinder of
+/// radius r and half height h becomes the capsule of radius r over the segment ±h, which
+/// encloses it (it renders and collides a little larger at its ends).
+pub fn shape_from_wire(kind: ShapeKind, size: &Vector3<f64>) -> Shape {
+    match kind {
+        ShapeKind::Sphere => Shape::Sphere { radius_m: size.x },
+        ShapeKind::Capsule | ShapeKind::Cylinder => Shape::Capsule {
+            radius_m: size.x,
+            half_length_m: size.y,
+        },
+        ShapeKind::Box => Shape::Box {
+            half_extents_m: *size,
+        },
+    }
+}
+
+/// The world's ground truth as the wire's `WorldState`.
+pub fn world_state_from_world(
+    world: &World,
+    header: Header,
+    scenario: &str,
+    seed: u64,
+    step: u64,
+) -> WorldState {
+    WorldState {
+        header,
+        scenario: scenario.to_owned(),
+        seed,
+        step,
+        world_from_target: world.target.world_from_target(),
+        target_velocity_m_per_s: world.target.velocity_m_per_s,
+        target_size_m: world.target.edge_m,
+        obstacles: world
+            .obstacles
+            .iter()
+            .map(|o| {
+                let (shape, size) = shape_to_wire(&o.body.shape);
+                WireObstacle {
+                    id: o.id,
+                    shape,
+                    size,
+                    world_from_obstacle: o.body.world_from_body,
+                    linear_velocity_m_per_s: o.velocity_m_per_s,
+                }
+            })
+            .collect(),
+    }
+}
+
+/// Puts a `WorldState`'s target and obstacles into `world` (whose floor and statics come
+/// from the scenario file). The target's faces stay parallel to the world's axes, as the
+/// simulator defines it; only its position is taken.
+pub fn apply_world_state(world: &mut World, state: &WorldState) {
+    world.time_s = state.header.stamp_ns as f64 * 1e-9;
+    world.target.position_in_world = Point3::from(state.world_from_target.translation.vector);
+    world.target.velocity_m_per_s = state.target_velocity_m_per_s;
+    world.target.edge_m = state.target_size_m;
+    world.obstacles.clear();
+    world
+        .obstacles
+        .extend(state.obstacles.iter().map(|o| Obstacle {
+            id: o.id,
+            body: Body {
+                shape: shape_from_wire(o.shape, &o.size),
+                world_from_body: o.world_from_obstacle,
+            },
+            velocity_m_per_s: o.linear_velocity_m_per_s,
+            nominal_speed_m_per_s: o.linear_velocity_m_per_s.norm(),
+        }));
+}
+
+/// The positions of a joint state in `names`' order (the model's), or which joint is
+/// missing. Extra joints in the message are ignored.
+pub fn positions_in_order(state: &JointState, names: &[String]) -> Result<Vec<f64>, JointMismatch> {
+    names
+        .iter()
+        .map(|name| {
+            state
+                .joint_names
+                .iter()
+                .position(|n| n == name)
+                .map(|i| state.positions[i])
+                .ok_or_else(|| JointMismatch::MissingJoint {
+                    robot: state.robot_id.clone(),
+                    joint: name.clone(),
+                })
+        })
+        .collect()
+}
+
+/// A simulator camera mount as the wire's.
+pub fn mount_to_wire(mount: &CameraMount) -> WireMount {
+    match mount {
+        CameraMount::World { world_from_camera } => WireMount {
+            kind: MountKind::World,
+            parent_frame: WORLD_FRAME.into(),
+            parent_from_camera: *world_from_camera,
+        },
+        CameraMount::RobotLink {
+            link,
+            link_from_camera,
+        } => WireMount {
+            kind: MountKind::RobotLink,
+            parent_frame: link.clone(),
+            parent_from_camera: *link_from_camera,
+        },
+    }
+}
+
+/// The wire's mount as the simulator's.
+pub fn mount_from_wire(mount: &WireMount) -> CameraMount {
+    match mount.kind {
+        MountKind::World => CameraMount::World {
+            world_from_camera: mount.parent_from_camera,
+        },
+        MountKind::RobotLink => CameraMount::RobotLink {
+            link: mount.parent_frame.clone(),
+            link_from_camera: mount.parent_from_camera,
+        },
+    }
+}
+
+pub fn codec_to_wire(codec: Codec) -> DepthCodec {
+    match codec {
+        Codec::Raw => DepthCodec::Raw,
+        Codec::Rvl => DepthCodec::Rvl,
+        Codec::Zstd => DepthCodec::Zstd,
+        Codec::RvlZstd => DepthCodec::RvlZstd,
+    }
+}
+
+pub fn codec_from_wire(codec: DepthCodec) -> Codec {
+    match codec {
+        DepthCodec::Raw => Codec::Raw,
+        DepthCodec::Rvl => Codec::Rvl,
+        DepthCodec::Zstd => Codec::Zstd,
+        DepthCodec::RvlZstd => Codec::RvlZstd,
+    }
+}
+
+pub fn intrinsics_to_wire(k: &PinholeIntrinsics) -> Intrinsics {
+    Intrinsics {
+        width: k.width,
+        height: k.height,
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+    }
+}
+
+pub fn intrinsics_from_wire(k: &Intrinsics) -> PinholeIntrinsics {
+    PinholeIntrinsics {
+        width: k.width,
+        height: k.height,
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+    }
+}
+
+/// What a camera is: what its `CameraInfo` says, less the header.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraDescription {
+    pub intrinsics: PinholeIntrinsics,
+    pub depth_scale_m: f64,
+    pub range: RangeLimits,
+    pub mount: CameraMount,
+    pub distortion_model: String,
+    pub distortion: Vec<f64>,
+    /// The rate the camera publishes at.
+    pub rate_hz: f64,
+}
+
+impl CameraDescription {
+    pub fn camera_info(&self, header: Header, camera_id: &str) -> CameraInfo {
+        CameraInfo {
+            header,
+            camera_id: camera_id.to_owned(),
+            intrinsics: intrinsics_to_wire(&self.intrinsics),
+            distortion_model: self.distortion_model.clone(),
+            distortion: self.distortion.clone(),
+            depth_scale_m: self.depth_scale_m,
+            min_range_m: self.range.min_m as f32,
+            max_range_m: self.range.max_m as f32,
+            rate_hz: self.rate_hz as f32,
+            mount: mount_to_wire(&self.mount),
+        }
+    }
+}
+
+/// Outward unit normals of the target cube's faces, in face-id order (the marker ids), as
+/// `sightline_sim::detect` numbers them.
+const FACE_NORMALS: [[f64; 3]; 6] = [
+    [1.0, 0.0, 0.0],
+    [-1.0, 0.0, 0.0],
+    [0.0, 1.0, 0.0],
+    [0.0, -1.0, 0.0],
+    [0.0, 0.0, 1.0],
+    [0.0, 0.0, -1.0],
+];
+
+/// `target_from_marker` for face `face` of a cube of edge `edge_m`: the marker's z axis is
+/// the face's outward normal, at the face's centre.
+pub fn target_from_face(face: u32, edge_m: f64) -> Isometry3<f64> {
+    let n = Vector3::from(FACE_NORMALS[face as usize % 6]);
+    let rotation = UnitQuaternion::rotation_between(&Vector3::z(), &n).unwrap_or_else(|| {
+        // Antiparallel to z: a half turn about x.
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
+    Isometry3::from_parts((n * 0.5 * edge_m).into(), rotation)
+}
+
+/// A geometric detection as the wire's `MarkerDetections`: one marker per face read (family
+/// `SimulatedGeometric`, its corners projected from the measured pose), and the fused
+/// target pose.
+pub fn marker_detections(
+    header: Header,
+    camera_id: &str,
+    detection: &Detection,
+    intrinsics: &PinholeIntrinsics,
+    edge_m: f64,
+    detect_us: f32,
+) -> MarkerDetections {
+    let mut markers = Vec::new();
+    if detection.target_found {
+        for face in detection.face_ids() {
+            let camera_from_marker = detection.camera_from_target * target_from_face(face, edge_m);
+            let h = 0.5 * edge_m;
+            let mut corners_px = [[0.0; 2]; 4];
+            let mut projected = true;
+            // Counter-clockwise seen from the front, starting at the marker's (−x, +y).
+            for (corner, (x, y)) in corners_px
+                .iter_mut()
+                .zip([(-h, h), (h, h), (h, -h), (-h, -h)])
+            {
+                let p = camera_from_marker * Point3::new(x, y, 0.0);
+                match intrinsics.project(&p) {
+                    Some((u, v)) if u.is_finite() && v.is_finite() => *corner = [u, v],
+                    _ => projected = false,
+                }
+            }
+            if projected {
+                markers.push(Marker {
+                    id: face,
+                    family: MarkerFamily::SimulatedGeometric,
+                    corners_px,
+                    camera_from_marker,
+                    reprojection_error_px: 0.0,
+                });
+            }
+        }
+    }
+    MarkerDetections {
+        header,
+        camera_id: camera_id.to_owned(),
+        markers,
+        camera_from_target: detection
+            .target_found
+            .then_some(detection.camera_from_target),
+        detect_us: if detect_us.is_finite() {
+            detect_us.max(0.0)
+        } else {
+            0.0
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Point3;
+    use sightline_schemas::WireMessage;
+    use sightline_sim::{Case, ScenarioFile};
+
+    use super::*;
+
+    #[test]
+    fn a_world_round_trips_through_world_state() {
+        let file = ScenarioFile::paper();
+        let mut world = World::new(
+            &file,
+            Case::Scenario1 { obstacles: 2 },
+            4,
+            &Point3::new(-1.0, 1.1, 1.5),
+        );
+        for _ in 0..17 {
+            world.advance(0.05);
+        }
+        let state = world_state_from_world(&world, Header::new(123, 7, WORLD_FRAME), "s1-2", 4, 7);
+        let decoded = WorldState::decode(&state.encode()).unwrap();
+        let mut copy = World::new(
+            &file,
+            Case::Scenario1 { obstacles: 0 },
+            0,
+            &Point3::new(-1.0, 1.1, 1.5),
+        );
+        apply_world_state(&mut copy, &decoded);
+        assert_eq!(copy.target, world.target);
+        assert_eq!(copy.obstacles.len(), 2);
+        for (a, b) in copy.obstacles.iter().zip(&world.obstacles) {
+            assert_eq!(a.id, b.id);
+            assert_eq!(a.body, b.body);
+            assert_eq!(a.velocity_m_per_s, b.velocity_m_per_s);
+        }
+        assert_eq!(copy.statics, world.statics);
+    }
+
+    #[test]
+    fn every_shape_round_trips_and_a_cylinder_becomes_its_enclosing_capsule() {
+        for shape in [
+            Shape::Sphere { radius_m: 0.2 },
+            Shape::Capsule {
+                radius_m: 0.2,
+                half_length_m: 0.6,
+            },
+            Shape::Box {
+                half_extents_m: Vector3::new(0.1, 0.2, 0.3),
+            },
+        ] {
+            let (kind, size) = shape_to_wire(&shape);
+            assert_eq!(shape_from_wire(kind, &size), shape);
+        }
+        assert_eq!(
+            shape_from_wire(ShapeKind::Cylinder, &Vector3::new(0.2, 0.5, 0.0)),
+            Shape::Capsule {
+                radius_m: 0.2,
+                half_length_m: 0.5
+            }
+        );
+    }
+
+    #[test]
+    fn joint_positions_are_taken_by_name_in_the_model_order() {
+        let state = JointState {
+            header: Header::new(1, 1, "iiwa_link_0"),
+            robot_id: "iiwa".into(),
+            joint_names: vec!["b".into(), "a".into(), "extra".into()],
+            positions: vec![2.0, 1.0, 9.0],
+            velocities: vec![0.0; 3],
+            mode: sightline_schemas::BridgeMode::Running,
+            fault_reason: String::new(),
+            last_command_seq: 0,
+            commands_accepted: 0,
+            commands_dropped: 0,
+        };
+        let names = vec!["a".to_owned(), "b".to_owned()];
+        assert_eq!(positions_in_order(&state, &names), Ok(vec![1.0, 2.0]));
+        let missing = vec!["a".to_owned(), "c".to_owned()];
+        assert!(matches!(
+            positions_in_order(&state, &missing),
+            Err(JointMismatch::MissingJoint { joint, .. }) if joint == "c"
+        ));
+    }
+
+    #[test]
+    fn mounts_round_trip() {
+        for mount in [
+            CameraMount::World {
+                world_from_camera: Isometry3::translation(0.6, 1.3, 2.0),
+            },
+            CameraMount::RobotLink {
+                link: "camera_optical_frame".into(),
+                link_from_camera: Isometry3::translation(0.0, 0.0, 0.01),
+            },
+        ] {
+            assert_eq!(mount_from_wire(&mount_to_wire(&mount)), mount);
+        }
+    }
+
+    #[test]
+    fn a_detection_becomes_markers_whose_corners_surround_the_projected_face_centre() {
+        let k = PinholeIntrinsics::from_horizontal_fov(640, 480, 70f64.to_radians());
+        // The target 1 m ahead, its −y face (id 3) towards a camera looking along +y: in
+        // the optical frame that face's normal is −z.
+        let camera_from_target = Isometry3::from_parts(
+            Vector3::new(0.0, 0.0, 1.0).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+        );
+        let detection = Detection {
+            target_found: true,
+            camera_from_target,
+            faces_seen: 1 << 3,
+            miss: None,
+        };
+        let m = marker_detections(
+            Header::new(5, 0, "wrist"),
+            "wrist",
+            &detection,
+            &k,
+            0.08,
+            3.0,
+        );
+        let decoded = MarkerDetections::decode(&m.encode()).unwrap();
+        assert_eq!(decoded.markers.len(), 1);
+        assert_eq!(decoded.markers[0].id, 3);
+        let marker = &decoded.markers[0];
+        // The face's centre is 4 cm nearer than the target's, on the axis.
+        let centre = marker.camera_from_marker.translation.vector;
+        assert!(
+            (centre - Vector3::new(0.0, 0.0, 0.96)).norm() < 1e-9,
+            "{centre}"
+        );
+        // Facing the camera: the marker's z axis points back at it.
+        let z = marker.camera_from_marker.rotation * Vector3::z();
+        assert!((z + Vector3::z()).norm() < 1e-9, "{z}");
+        let (u0, v0) = k.project(&Point3::from(centre)).unwrap();
+        let mean_u: f64 = marker.corners_px.iter().map(|c| c[0]).sum::<f64>() / 4.0;
+        let mean_v: f64 = marker.corners_px.iter().map(|c| c[1]).sum::<f64>() / 4.0;
+        assert!((mean_u - u0).abs() < 1e-6 && (mean_v - v0).abs() < 1e-6);
+        let side = (marker.corners_px[0][0] - marker.corners_px[1][0]).abs();
+        assert!((side - k.fx * 0.08 / 0.96).abs() < 1e-6, "{side}");
+        assert_eq!(decoded.camera_from_target, Some(camera_from_target));
+        // A miss carries no markers and no pose.
+        let missed = marker_detections(
+            Header::new(5, 1, "wrist"),
+            "wrist",
+            &Detection::missed(sightline_sim::Miss::Occluded),
+            &k,
+            0.08,
+            1.0,
+        );
+        assert!(missed.markers.is_empty() && missed.camera_from_target.is_none());
+    }
+}
