@@ -20,6 +20,7 @@ struct Tally {
     found: usize,
     wrong_id: usize,
     corner_sq: Vec<f64>,
+    corner_d: Vec<[f64; 2]>,
     position_rel: Vec<f64>,
     orientation_deg: Vec<f64>,
     times_us: Vec<f64>,
@@ -75,6 +76,7 @@ fn score(
     let corners = align(*corners, truth_corners);
     for (a, b) in corners.iter().zip(truth_corners) {
         tally.corner_sq.push((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2));
+        tally.corner_d.push([a[0] - b[0], a[1] - b[1]]);
     }
     if let Ok(pose) = estimate_tag_pose(camera, &corners, 0.16, None, &PoseConfig::default()) {
         let d = truth.translation.vector.norm();
@@ -163,20 +165,26 @@ fn main() {
         }
     }
     println!("{frames} frames of one 0.16 m tag36h11 tag, 0.3-2 m, 0-60 deg off-axis, blur 0.6 px, noise 2 levels");
-    println!("| detector | found | wrong id | corner RMS px | pose pos. p95 % | orient. p95 deg | orient. max deg | time median us | time p99 us |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("| detector | found | wrong id | corner RMS px | mean corner offset px | RMS about it px | pose pos. p95 % | orient. p95 deg | orient. max deg | time median us | time p99 us |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for t in &mut tallies {
         let rms = (t.corner_sq.iter().sum::<f64>() / t.corner_sq.len().max(1) as f64).sqrt();
+        let n = t.corner_d.len().max(1) as f64;
+        let mean = [0, 1].map(|k| t.corner_d.iter().map(|d| d[k]).sum::<f64>() / n);
+        let about = (t.corner_d.iter().map(|d| (d[0] - mean[0]).powi(2) + (d[1] - mean[1]).powi(2)).sum::<f64>() / n).sqrt();
         let mut times = t.times_us.clone();
         let mut pos = t.position_rel.clone();
         let mut ori = t.orientation_deg.clone();
         println!(
-            "| {} | {}/{} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {:.0} | {:.0} |",
+            "| {} | {}/{} | {} | {:.3} | ({:+.3}, {:+.3}) | {:.3} | {:.3} | {:.2} | {:.2} | {:.0} | {:.0} |",
             t.name,
             t.found,
             frames,
             t.wrong_id,
             rms,
+            mean[0],
+            mean[1],
+            about,
             100.0 * percentile(&mut pos, 0.95),
             percentile(&mut ori, 0.95),
             percentile(&mut ori, 1.0),
