@@ -251,6 +251,13 @@ fn capsules_bound_every_link_and_the_arm_is_free_at_home() {
     let posed = model.capsules_in_world(&[0.0; 7]).unwrap();
     let min = model.min_self_distance(&posed).unwrap();
     assert!(min.distance_m > 0.0, "home pose in self-collision: {min:?}");
+    // The closest pair at home is the camera body and link 5 (README): 0.1385 − 0.018 − 0.075.
+    let name = |c: usize| model.links()[model.capsules()[c].link].name.as_str();
+    assert_eq!(
+        (name(min.capsules[0]), name(min.capsules[1])),
+        ("iiwa_link_5", "camera_link")
+    );
+    assert!((min.distance_m - 0.0455).abs() < 1e-9, "{min:?}");
     // Folding the elbow fully (120°) brings link 3's and link 5's capsules closer.
     let folded = model
         .capsules_in_world(&[0.0, 0.0, 0.0, 2.09, 0.0, 0.0, 0.0])
