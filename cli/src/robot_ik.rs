@@ -28,7 +28,7 @@ pub struct IkArgs {
     /// Rotation tolerance, radians.
     #[arg(long, default_value_t = 1e-5, value_name = "RAD")]
     pub tolerance_rad: f64,
-    /// Time budget per solve, milliseconds.
+    /// Time budget per solve, milliseconds of the thread's CPU time.
     #[arg(long, default_value_t = 5.0, value_name = "MS")]
     pub budget_ms: f64,
     /// Also reject solutions in self-collision (needs the collision model).
@@ -121,11 +121,14 @@ pub fn run(args: &IkArgs) -> Result<(), CliError> {
             }
         );
         println!(
-            "  time per solve: mean {:.3} ms, median {:.3} ms, p99 {:.3} ms, max {:.3} ms (budget {} ms, hit {} times)",
-            report.mean_ms,
-            report.median_ms,
-            report.p99_ms,
-            report.max_ms,
+            "  time per solve (wall): mean {:.3} ms, median {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+            report.mean_ms, report.median_ms, report.p99_ms, report.max_ms
+        );
+        println!(
+            "  time per solve (thread CPU): mean {:.3} ms, median {:.3} ms, p99 {:.3} ms; budget {} ms of CPU, hit {} times",
+            report.cpu_mean_ms,
+            report.cpu_median_ms,
+            report.cpu_p99_ms,
             args.budget_ms,
             report.stopped_by_budget
         );

@@ -13,6 +13,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
+use cpu_time::ThreadTime;
 use criterion::Criterion;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -177,28 +178,37 @@ fn main() {
     let repeats = if timing_pass { 2000 } else { 3 };
     println!("\nsingle-solve times over {repeats} solves:");
     println!(
-        "{:<32} {:>10} {:>10} {:>10} {:>6}  outcome",
-        "case", "median µs", "p99 µs", "max µs", "iters"
+        "(wall clock, then the thread's CPU time: the CPU columns leave out waiting for a core)"
+    );
+    println!(
+        "{:<32} {:>10} {:>10} {:>10} {:>10} {:>10} {:>6}  outcome",
+        "case", "median µs", "p99 µs", "max µs", "cpu med", "cpu p99", "iters"
     );
     for case in &cases {
         let mut times = Vec::with_capacity(repeats);
+        let mut cpu = Vec::with_capacity(repeats);
         let mut last = None;
         for _ in 0..repeats {
             let began = Instant::now();
+            let began_cpu = ThreadTime::now();
             let out = step
                 .solve(&q_current, &case.goal, &case.scene, DT_S)
                 .unwrap();
+            cpu.push(began_cpu.elapsed().as_secs_f64() * 1e6);
             times.push(began.elapsed().as_secs_f64() * 1e6);
             last = Some(out);
         }
         times.sort_by(f64::total_cmp);
+        cpu.sort_by(f64::total_cmp);
         let out = last.unwrap();
         println!(
-            "{:<32} {:>10.1} {:>10.1} {:>10.1} {:>6}  {:?} (clearance {:.3} m, error {:.4} m {:.4} rad)",
+            "{:<32} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>6}  {:?} (clearance {:.3} m, error {:.4} m {:.4} rad)",
             case.name,
             percentile(&times, 0.5),
             percentile(&times, 0.99),
             percentile(&times, 1.0),
+            percentile(&cpu, 0.5),
+            percentile(&cpu, 0.99),
             out.iterations,
             out.outcome,
             out.clearance_m,

@@ -100,8 +100,9 @@ pub struct RestartIkConfig {
     /// Most attempts (the first from the caller's seed, the rest from random joints).
     /// Default 200.
     pub max_attempts: usize,
-    /// Wall-clock budget, seconds. Default 0.005. The result is deterministic for a seed
-    /// whenever the budget is not what stopped the search.
+    /// Budget in the calling thread's CPU time, seconds, checked between attempts. Default
+    /// 0.005 (TRAC-IK's default timeout). The result is deterministic for a seed whenever
+    /// the budget is not what stopped the search.
     pub time_budget_s: f64,
     /// Reject solutions in self-collision (capsule pairs closer than `self_margin_m`).
     /// Default false (TRAC-IK's protocol checks none).

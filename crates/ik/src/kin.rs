@@ -2,6 +2,8 @@
 
 use nalgebra::{Isometry3, Matrix6, Matrix6xX, Vector3, Vector6};
 
+use crate::IkError;
+
 /// The error that takes `current` to `goal`, both world poses: the position difference
 /// `p_goal − p` and the rotation vector `log(R_goal Rᵀ)`, both in the world frame.
 pub fn pose_error(current: &Isometry3<f64>, goal: &Isometry3<f64>) -> (Vector3<f64>, Vector3<f64>) {
@@ -73,4 +75,34 @@ pub fn log_manipulability_gradient(
         *slot = sum;
     }
     true
+}
+
+/// Checks a solver's inputs: `dof` finite joint values named `joints_name`, and a finite
+/// goal pose named `goal_name`.
+pub fn check_inputs(
+    dof: usize,
+    joints: &[f64],
+    joints_name: &str,
+    goal: &Isometry3<f64>,
+    goal_name: &str,
+) -> Result<(), IkError> {
+    if joints.len() != dof {
+        return Err(IkError::JointCount {
+            expected: dof,
+            got: joints.len(),
+        });
+    }
+    if let Some(i) = joints.iter().position(|v| !v.is_finite()) {
+        return Err(IkError::NonFinite {
+            what: format!("{joints_name}[{i}]"),
+        });
+    }
+    let goal_finite = goal.translation.vector.iter().all(|v| v.is_finite())
+        && goal.rotation.coords.iter().all(|v| v.is_finite());
+    if !goal_finite {
+        return Err(IkError::NonFinite {
+            what: goal_name.to_owned(),
+        });
+    }
+    Ok(())
 }

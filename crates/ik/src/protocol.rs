@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use cpu_time::ThreadTime;
 use nalgebra::Isometry3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -24,6 +25,11 @@ pub struct ProtocolReport {
     pub median_ms: f64,
     pub p99_ms: f64,
     pub max_ms: f64,
+    /// The same in the thread's CPU time (what a solve costs, without the time spent
+    /// waiting for a core on a shared machine), milliseconds.
+    pub cpu_mean_ms: f64,
+    pub cpu_median_ms: f64,
+    pub cpu_p99_ms: f64,
     /// Attempts per solve (1: solved from the random start without a restart).
     pub mean_attempts: f64,
     /// Solves that the time budget ended.
@@ -37,13 +43,16 @@ pub fn random_poses(ik: &RestartIk, samples: usize, seed: u64) -> Result<Protoco
     let model = ik.model();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut times_ms = Vec::with_capacity(samples);
+    let mut cpu_ms = Vec::with_capacity(samples);
     let (mut solved, mut attempts, mut stopped_by_budget) = (0usize, 0usize, 0usize);
     for i in 0..samples {
         let q_true = ik.random_configuration(&mut rng);
         let start = ik.random_configuration(&mut rng);
         let goal: Isometry3<f64> = model.world_from_base() * model.base_from_tip(&q_true)?;
         let began = Instant::now();
+        let began_cpu = ThreadTime::now();
         let out = ik.solve(&goal, &start, seed.wrapping_add(i as u64 + 1), None)?;
+        cpu_ms.push(began_cpu.elapsed().as_secs_f64() * 1e3);
         times_ms.push(began.elapsed().as_secs_f64() * 1e3);
         solved += usize::from(out.q.is_some());
         attempts += out.attempts;
@@ -52,6 +61,8 @@ pub fn random_poses(ik: &RestartIk, samples: usize, seed: u64) -> Result<Protoco
     let n = samples.max(1) as f64;
     let mut sorted = times_ms.clone();
     sorted.sort_by(f64::total_cmp);
+    let mut sorted_cpu = cpu_ms.clone();
+    sorted_cpu.sort_by(f64::total_cmp);
     Ok(ProtocolReport {
         samples,
         seed,
@@ -61,6 +72,9 @@ pub fn random_poses(ik: &RestartIk, samples: usize, seed: u64) -> Result<Protoco
         median_ms: percentile(&sorted, 0.5),
         p99_ms: percentile(&sorted, 0.99),
         max_ms: sorted.last().copied().unwrap_or(0.0),
+        cpu_mean_ms: cpu_ms.iter().sum::<f64>() / n,
+        cpu_median_ms: percentile(&sorted_cpu, 0.5),
+        cpu_p99_ms: percentile(&sorted_cpu, 0.99),
         mean_attempts: attempts as f64 / n,
         stopped_by_budget,
     })

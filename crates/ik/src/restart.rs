@@ -6,10 +6,11 @@
 //! and the next starts from uniformly random joints. The first attempt starts from the
 //! caller's seed configuration; the random starts come from a ChaCha8 generator seeded
 //! with the caller's `seed`, so for a given seed the answer is the same on every run and
-//! every thread unless the time budget cut the search short (reported).
+//! every thread unless the time budget cut the search short (reported). The budget is
+//! the calling thread's CPU time, so waiting for a core on a busy machine (or beside the
+//! reachability builder's other threads) does not eat it.
 
-use std::time::Instant;
-
+use cpu_time::ThreadTime;
 use nalgebra::{Isometry3, Matrix6, Point3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -19,7 +20,7 @@ use sightline_robot::{Capsule, DistanceField, RobotModel};
 use crate::IkError;
 use crate::arm::{ArmGeometry, environment_clearances, self_clearances};
 use crate::config::RestartIkConfig;
-use crate::kin::{pose_error, weight_rotation_rows, weighted_error};
+use crate::kin::{check_inputs, pose_error, weight_rotation_rows, weighted_error};
 
 /// The random-restart solver's answer.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -96,34 +97,15 @@ impl RestartIk {
         field: Option<&dyn DistanceField>,
     ) -> Result<RestartOutput, IkError> {
         let n = self.model.dof();
-        if q_seed.len() != n {
-            return Err(IkError::JointCount {
-                expected: n,
-                got: q_seed.len(),
-            });
-        }
-        if let Some(i) = q_seed.iter().position(|v| !v.is_finite()) {
-            return Err(IkError::NonFinite {
-                what: format!("q_seed[{i}]"),
-            });
-        }
-        let goal_finite = world_from_tip_goal
-            .translation
-            .vector
-            .iter()
-            .all(|v| v.is_finite())
-            && world_from_tip_goal
-                .rotation
-                .coords
-                .iter()
-                .all(|v| v.is_finite());
-        if !goal_finite {
-            return Err(IkError::NonFinite {
-                what: "world_from_tip_goal".into(),
-            });
-        }
+        check_inputs(
+            n,
+            q_seed,
+            "q_seed",
+            world_from_tip_goal,
+            "world_from_tip_goal",
+        )?;
         let c = &self.config;
-        let started = Instant::now();
+        let started = ThreadTime::now();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let limits = self.model.joint_limits();
         let tip = self.model.tip_index();

@@ -30,7 +30,9 @@ use crate::arm::{
     self_clearances,
 };
 use crate::config::StepIkConfig;
-use crate::kin::{log_manipulability_gradient, pose_error, weight_rotation_rows, weighted_error};
+use crate::kin::{
+    check_inputs, log_manipulability_gradient, pose_error, weight_rotation_rows, weighted_error,
+};
 use crate::{IkError, qp};
 
 /// Which bound stopped a joint.
@@ -107,6 +109,9 @@ struct State {
     self_clearance_m: f64,
     worst_pair: [usize; 2],
 }
+
+/// A configuration kept as an answer: its score, joints and state.
+type Candidate = Option<(f64, Vec<f64>, State)>;
 
 /// Buffers reused across iterations of one solve.
 struct Scratch {
@@ -234,6 +239,21 @@ impl StepIk {
             && state.rotation_error_rad <= self.config.converged_rotation_rad
     }
 
+    /// Keeps `q` as the best candidate of each kind it qualifies for.
+    fn record(&self, q: &[f64], state: &State, best: &mut Candidate, best_clear: &mut Candidate) {
+        if !self.is_clear(state) {
+            return;
+        }
+        let score = self.score(state);
+        let better = |c: &Candidate| c.as_ref().is_none_or(|(b, _, _)| score < *b);
+        if better(best_clear) {
+            *best_clear = Some((score, q.to_vec(), clone_state(state)));
+        }
+        if self.within_tolerance(state) && better(best) {
+            *best = Some((score, q.to_vec(), clone_state(state)));
+        }
+    }
+
     fn score(&self, state: &State) -> f64 {
         state.position_error_m / self.config.position_tolerance_m
             + state.rotation_error_rad / self.config.rotation_tolerance_rad
@@ -252,32 +272,13 @@ impl StepIk {
         dt_s: f64,
     ) -> Result<IkOutput, IkError> {
         let n = self.model.dof();
-        if q_current.len() != n {
-            return Err(IkError::JointCount {
-                expected: n,
-                got: q_current.len(),
-            });
-        }
-        if let Some(i) = q_current.iter().position(|v| !v.is_finite()) {
-            return Err(IkError::NonFinite {
-                what: format!("q_current[{i}]"),
-            });
-        }
-        let goal_finite = world_from_camera_goal
-            .translation
-            .vector
-            .iter()
-            .all(|v| v.is_finite())
-            && world_from_camera_goal
-                .rotation
-                .coords
-                .iter()
-                .all(|v| v.is_finite());
-        if !goal_finite {
-            return Err(IkError::NonFinite {
-                what: "world_from_camera_goal".into(),
-            });
-        }
+        check_inputs(
+            n,
+            q_current,
+            "q_current",
+            world_from_camera_goal,
+            "world_from_camera_goal",
+        )?;
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(IkError::NonFinite {
                 what: format!("dt_s = {dt_s}"),
@@ -323,9 +324,9 @@ impl StepIk {
         let mut q = q_current.to_vec();
         let start_state = clone_state(&start);
         let mut state = start;
-        let mut best: Option<(f64, Vec<f64>, State)> = None;
-        // The closest clear iterate, whatever its error.
-        let mut best_clear: Option<(f64, Vec<f64>, State)> = None;
+        // The closest iterate within tolerance and clear; the closest clear one.
+        let mut best: Candidate = None;
+        let mut best_clear: Candidate = None;
         let mut iterations = 0;
         let mut rows: Vec<DVector<f64>> = Vec::new();
         let mut bounds: Vec<f64> = Vec::new();
@@ -333,20 +334,9 @@ impl StepIk {
         // Iterations in a row that bettered the score by less than 1 %.
         let mut slow_iterations = 0;
         loop {
-            if self.is_clear(&state) {
-                let score = self.score(&state);
-                if best_clear.as_ref().is_none_or(|(b, _, _)| score < *b) {
-                    best_clear = Some((score, q.clone(), clone_state(&state)));
-                }
-            }
-            if self.within_tolerance(&state) && self.is_clear(&state) {
-                let score = self.score(&state);
-                if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
-                    best = Some((score, q.clone(), clone_state(&state)));
-                }
-                if self.converged(&state) {
-                    break;
-                }
+            self.record(&q, &state, &mut best, &mut best_clear);
+            if self.within_tolerance(&state) && self.is_clear(&state) && self.converged(&state) {
+                break;
             }
             if iterations >= c.max_iterations {
                 break;
@@ -481,18 +471,7 @@ impl StepIk {
             }
             if largest_step < 1e-7 || slow_iterations >= 2 {
                 // Stalled: nothing more to gain. Record this iterate if it qualifies.
-                if self.is_clear(&state) {
-                    let score = self.score(&state);
-                    if best_clear.as_ref().is_none_or(|(b, _, _)| score < *b) {
-                        best_clear = Some((score, q.clone(), clone_state(&state)));
-                    }
-                }
-                if self.within_tolerance(&state) && self.is_clear(&state) {
-                    let score = self.score(&state);
-                    if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
-                        best = Some((score, q.clone(), clone_state(&state)));
-                    }
-                }
+                self.record(&q, &state, &mut best, &mut best_clear);
                 break;
             }
         }

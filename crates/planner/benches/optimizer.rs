@@ -14,6 +14,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
+use cpu_time::ThreadTime;
 use criterion::Criterion;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use sightline_ik::analytic::{CapsuleObstacle, HalfSpace, Scene, Shape};
@@ -177,28 +178,37 @@ fn main() {
     let repeats = if timing_pass { 2000 } else { 5 };
     println!("\nsingle-solve times over {repeats} solves (all four terms on):");
     println!(
-        "{:<28} {:>10} {:>10} {:>10} {:>6} {:>9} {:>9}",
-        "case", "median µs", "p99 µs", "max µs", "iters", "U start", "U goal"
+        "(wall clock, then the thread's CPU time: the CPU columns leave out waiting for a core)"
+    );
+    println!(
+        "{:<28} {:>10} {:>10} {:>10} {:>10} {:>10} {:>6} {:>9} {:>9}",
+        "case", "median µs", "p99 µs", "max µs", "cpu med", "cpu p99", "iters", "U start", "U goal"
     );
     for (id, kind, field) in rows {
         let mut times = Vec::with_capacity(repeats);
+        let mut cpu = Vec::with_capacity(repeats);
         let mut last = None;
         for _ in 0..repeats {
             let began = Instant::now();
+            let began_cpu = ThreadTime::now();
             let out = optimizer
                 .solve_with(kind, &current, &target, field, Some(&reach))
                 .unwrap();
+            cpu.push(began_cpu.elapsed().as_secs_f64() * 1e6);
             times.push(began.elapsed().as_secs_f64() * 1e6);
             last = Some(out);
         }
         times.sort_by(f64::total_cmp);
+        cpu.sort_by(f64::total_cmp);
         let out = last.unwrap();
         println!(
-            "{:<28} {:>10.1} {:>10.1} {:>10.1} {:>6} {:>9.3} {:>9.3}",
+            "{:<28} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>6} {:>9.3} {:>9.3}",
             id,
             percentile(&times, 0.5),
             percentile(&times, 0.99),
             percentile(&times, 1.0),
+            percentile(&cpu, 0.5),
+            percentile(&cpu, 0.99),
             out.iterations,
             out.terms_at_start.total,
             out.terms.total

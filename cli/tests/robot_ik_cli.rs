@@ -1,0 +1,137 @@
+//! `sightline robot ik`, run as the real binary.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn sightline(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sightline"))
+        .args(args)
+        .env_remove("ROS_PACKAGE_PATH")
+        .output()
+        .expect("the sightline binary runs")
+}
+
+fn iiwa() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../robots/iiwa14/iiwa14.urdf")
+        .display()
+        .to_string()
+}
+
+/// The number after `"key":` in a one-line JSON object.
+fn number_after(json: &str, key: &str) -> f64 {
+    let start = json.find(&format!("\"{key}\":")).expect(key) + key.len() + 3;
+    let rest = &json[start..];
+    let end = rest.find([',', '}']).expect("a number ends");
+    rest[..end].parse().expect("a number")
+}
+
+#[test]
+fn robot_ik_runs_the_trac_ik_protocol_and_prints_json() {
+    let urdf = iiwa();
+    let out = sightline(&[
+        "robot",
+        "ik",
+        "--urdf",
+        &urdf,
+        "--base-link",
+        "iiwa_link_0",
+        "--tip-link",
+        "camera_optical_frame",
+        "--random",
+        "40",
+        "--seed",
+        "3",
+        "--budget-ms",
+        "1000",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(number_after(&json, "samples"), 40.0);
+    assert_eq!(number_after(&json, "seed"), 3.0);
+    assert_eq!(number_after(&json, "dof"), 7.0);
+    assert!(number_after(&json, "solved") >= 39.0, "{json}");
+    let (median, p99) = (
+        number_after(&json, "median_ms"),
+        number_after(&json, "p99_ms"),
+    );
+    assert!(median > 0.0 && median <= p99, "{json}");
+    assert!(json.contains("\"tip_link\":\"camera_optical_frame\""));
+}
+
+#[test]
+fn robot_ik_text_report_names_the_chain_and_the_rate() {
+    let urdf = iiwa();
+    let out = sightline(&[
+        "robot",
+        "ik",
+        "--urdf",
+        &urdf,
+        "--tip-link",
+        "iiwa_link_ee",
+        "--random",
+        "10",
+        "--budget-ms",
+        "1000",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("iiwa_link_0 -> iiwa_link_ee (7 joints)"),
+        "{text}"
+    );
+    assert!(text.contains("solved 10 of 10"), "{text}");
+}
+
+#[test]
+fn robot_ik_bad_input_exits_2() {
+    let urdf = iiwa();
+    for args in [
+        vec!["robot", "ik", "--urdf", urdf.as_str(), "--random", "0"],
+        vec![
+            "robot",
+            "ik",
+            "--urdf",
+            urdf.as_str(),
+            "--random",
+            "5",
+            "--tip-link",
+            "no_such_link",
+        ],
+        vec![
+            "robot",
+            "ik",
+            "--urdf",
+            urdf.as_str(),
+            "--random",
+            "5",
+            "--tolerance-m",
+            "-1",
+        ],
+        vec![
+            "robot",
+            "ik",
+            "--urdf",
+            "/no/such/file.urdf",
+            "--random",
+            "5",
+        ],
+    ] {
+        let out = sightline(&args);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
