@@ -4,14 +4,11 @@
 //!
 //! Run: `cargo bench -p sightline-robot --bench fk_cpu`.
 
-use std::hint::black_box;
 use std::time::Duration;
 
 use cpu_time::ThreadTime;
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Isometry3;
-use sightline_robot::iiwa14;
 
 /// Criterion measurement: CPU time of the calling thread (`CLOCK_THREAD_CPUTIME_ID`).
 struct ThreadCpuTime;
@@ -47,31 +44,18 @@ impl Measurement for ThreadCpuTime {
     }
 }
 
+mod workload;
+
 fn bench_fk_cpu(c: &mut Criterion<ThreadCpuTime>) {
-    let model = iiwa14::model().expect("shipped iiwa loads");
-    let tip = model.tip_index();
-    let q = [0.3, -0.5, 0.2, 1.1, -0.4, 0.7, 0.1];
-    let mut poses = vec![Isometry3::identity(); model.num_links()];
-    let mut jac = model.new_jacobian();
+    let mut w = workload::IiwaFk::new();
     let mut group = c.benchmark_group("robot fk (thread CPU time)");
     group
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(4));
     group.bench_function("fk_all + tip jacobian_from_poses (iiwa14, 7 dof)", |b| {
-        b.iter(|| {
-            model.fk_all(black_box(&q), &mut poses).expect("fk");
-            model
-                .jacobian_from_poses(&poses, tip, &mut jac)
-                .expect("jacobian");
-            black_box((&poses, &jac));
-        })
+        b.iter(|| w.fk_all_and_tip_jacobian())
     });
-    group.bench_function("fk_all (iiwa14, 11 links)", |b| {
-        b.iter(|| {
-            model.fk_all(black_box(&q), &mut poses).expect("fk");
-            black_box(&poses);
-        })
-    });
+    group.bench_function("fk_all (iiwa14, 11 links)", |b| b.iter(|| w.fk_all()));
     group.finish();
 }
 
