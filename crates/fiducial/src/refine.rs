@@ -13,7 +13,7 @@ use crate::GrayImage;
 const PROFILE_STEP_PX: f64 = 0.25;
 
 /// Edge points per edge: two a pixel of edge, at most this many.
-const MAX_EDGE_SAMPLES: usize = 96;
+const MAX_EDGE_SAMPLES: usize = 64;
 
 /// Refines `corners` (any consistent winding) in place; leaves them as they were if the
 /// image does not support a fit (a corner too near the border, too little contrast).
