@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, anyhow};
 use sightline_eval::{
-    ControllerFactory, EvalPlan, HoldStillFactory, RunOptions, ScriptedSweepFactory, format_stages,
-    format_tables, run_plan, summarize, write_report,
+    ControllerFactory, EvalPlan, HoldStillFactory, PlannerFactory, RunOptions,
+    ScriptedSweepFactory, format_stages, format_tables, run_plan, summarize, write_report,
 };
 use sightline_perception::DepthCodec;
 use sightline_planner::config::UConfiguration;
@@ -126,10 +126,8 @@ fn factory(name: &str) -> Result<Box<dyn ControllerFactory>, CliError> {
     match name {
         "hold" => Ok(Box::new(HoldStillFactory)),
         "scripted" => Ok(Box::new(ScriptedSweepFactory::default())),
-        "planner" => Err(CliError::usage(anyhow!(
-            "the planner's control step (crates/planner/src/step.rs) is not in this build yet; \
-             use --controller hold or --controller scripted"
-        ))),
+        // No reachability map is wired in yet: F_reach configurations report that clearly.
+        "planner" => Ok(Box::new(PlannerFactory::new(None))),
         other => Err(CliError::usage(anyhow!(
             "unknown controller {other:?} (expected planner, hold or scripted)"
         ))),
@@ -183,6 +181,16 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let seeds = parse_seeds(&args.seeds).map_err(CliError::usage)?;
     let codec: DepthCodec = args.codec.parse().map_err(CliError::usage)?;
     let factory = factory(&args.controller)?;
+    if args.controller == "planner"
+        && configurations
+            .iter()
+            .any(|c| matches!(c, UConfiguration::TrackOcclReach | UConfiguration::All))
+    {
+        return Err(CliError::usage(anyhow!(
+            "F_reach needs a reachability map, which `sightline eval` does not load yet; \
+             run --config track_occl,track_occl_col"
+        )));
+    }
     let mut plan = EvalPlan {
         cases,
         configurations,

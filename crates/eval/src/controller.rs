@@ -32,7 +32,7 @@ pub struct ControlOutput {
 
 /// Drives the arm of one test, one step at a time.
 pub trait Controller {
-    fn step(&mut self, observation: &Observation) -> ControlOutput;
+    fn step(&mut self, observation: &Observation) -> Result<ControlOutput, ControllerError>;
 }
 
 /// One test of the plan.
@@ -73,15 +73,15 @@ pub trait ControllerFactory: Sync {
 pub struct HoldStill;
 
 impl Controller for HoldStill {
-    fn step(&mut self, _observation: &Observation) -> ControlOutput {
-        ControlOutput {
+    fn step(&mut self, _observation: &Observation) -> Result<ControlOutput, ControllerError> {
+        Ok(ControlOutput {
             command: ArmCommand::Hold,
             report: StepReport {
                 ik: IkOutcome::NotRun,
                 terms: None,
             },
             timings: StageTimings::default(),
-        }
+        })
     }
 }
 
@@ -96,7 +96,7 @@ pub struct ScriptedSweep {
 }
 
 impl Controller for ScriptedSweep {
-    fn step(&mut self, observation: &Observation) -> ControlOutput {
+    fn step(&mut self, observation: &Observation) -> Result<ControlOutput, ControllerError> {
         let t = observation.stamp_ns as f64 * 1e-9;
         let positions = self
             .start
@@ -107,7 +107,7 @@ impl Controller for ScriptedSweep {
                 q + self.amplitude_rad * phase.sin()
             })
             .collect();
-        ControlOutput {
+        Ok(ControlOutput {
             command: ArmCommand::Move {
                 positions,
                 velocities: None,
@@ -117,7 +117,7 @@ impl Controller for ScriptedSweep {
                 terms: None,
             },
             timings: StageTimings::default(),
-        }
+        })
     }
 }
 

@@ -2,12 +2,14 @@
 //!
 //! - [`controller`]: the seam ([`Controller`], [`ControllerFactory`]) and two baseline
 //!   controllers (hold still, scripted sweep).
+//! - [`planner`]: the planner's control step behind the seam ([`PlannerFactory`]).
 //! - [`run`]: a plan of tests (cases × configurations × seeds) run on a thread pool, one test
 //!   per worker, deterministic for a seed whatever the thread count.
 //! - [`report`]: Tables I and II beside the paper's numbers, stage times, the JSON summary.
 //! - [`svg`]: the plots `--report` writes.
 
 pub mod controller;
+pub mod planner;
 pub mod report;
 pub mod run;
 pub mod svg;
@@ -18,6 +20,7 @@ pub use controller::{
     ControlOutput, Controller, ControllerError, ControllerFactory, HoldStill, HoldStillFactory,
     ScriptedSweep, ScriptedSweepFactory, StageTimings, TestSpec,
 };
+pub use planner::{PlannerController, PlannerFactory, ReachProvider};
 pub use report::{
     Row, RowNumbers, Summary, format_stages, format_tables, paper_numbers, summarize,
 };

@@ -231,7 +231,11 @@ pub fn format_tables(summary: &Summary) -> String {
         if rows.is_empty() {
             continue;
         }
-        let _ = writeln!(out, "{title} (ours, paper's in brackets)");
+        let _ = writeln!(
+            out,
+            "{title} ({} controller; ours, the paper's in brackets)",
+            summary.controller
+        );
         let _ = writeln!(
             out,
             "{first:<7}| {:<35}| {:>16} | {:>16} | {:>16} | {:>16}",

@@ -141,7 +141,7 @@ pub fn run_test(
     };
     while !sim.finished() {
         let observation = sim.observe().map_err(sim_error)?;
-        let output = controller.step(observation);
+        let output = controller.step(observation)?;
         let sim_timings = sim.timings();
         timings.render_us.push(sim_timings.render_us);
         timings.encode_us.push(sim_timings.encode_us);

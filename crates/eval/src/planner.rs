@@ -1,0 +1,194 @@
+//! The planner's control step as a [`Controller`]: one `Planner::step` per lock-step step,
+//! fed exactly what it would get off the wire.
+
+use std::sync::Arc;
+
+use sightline_ik::IkOutcome as StepIkResult;
+use sightline_planner::ReachabilityScore;
+use sightline_planner::config::UConfiguration;
+use sightline_planner::step::{
+    CameraMount as PlannerMount, Command, DepthInput, Planner, PlannerConfig, StepIkOutcome,
+    StepInput, TargetSighting,
+};
+use sightline_sim::metrics::{IkOutcome, TermValues};
+use sightline_sim::{ArmCommand, CameraMount, Observation, Simulation, StepReport};
+
+use crate::controller::{
+    ControlOutput, Controller, ControllerError, ControllerFactory, StageTimings, TestSpec,
+};
+
+/// Makes a reachability score for a planner (shared, loaded once by the caller).
+pub type ReachProvider = Arc<dyn Fn() -> Box<dyn ReachabilityScore + Send> + Send + Sync>;
+
+/// Builds a [`Planner`] per test, with the test's configuration of U switched on.
+pub struct PlannerFactory {
+    pub config: PlannerConfig,
+    /// Required for the configurations with F_reach.
+    pub reach: Option<ReachProvider>,
+}
+
+impl PlannerFactory {
+    /// Table III's parameters and the planner's documented defaults.
+    pub fn new(reach: Option<ReachProvider>) -> Self {
+        PlannerFactory {
+            config: PlannerConfig::default(),
+            reach,
+        }
+    }
+}
+
+fn mount(m: &CameraMount) -> PlannerMount {
+    match m {
+        CameraMount::World { world_from_camera } => PlannerMount::World {
+            world_from_camera: *world_from_camera,
+        },
+        CameraMount::RobotLink {
+            link,
+            link_from_camera,
+        } => PlannerMount::RobotLink {
+            link: link.clone(),
+            link_from_camera: *link_from_camera,
+        },
+    }
+}
+
+fn ik_outcome(outcome: &StepIkOutcome) -> IkOutcome {
+    match outcome {
+        StepIkOutcome::NotRun => IkOutcome::NotRun,
+        StepIkOutcome::Ran(StepIkResult::Ok) => IkOutcome::Ok,
+        StepIkOutcome::Ran(StepIkResult::Unreachable) => IkOutcome::Unreachable,
+        StepIkOutcome::Ran(StepIkResult::Collision(_)) => IkOutcome::Collision,
+        StepIkOutcome::Ran(StepIkResult::JointLimit { .. }) => IkOutcome::JointLimit,
+        StepIkOutcome::Ran(StepIkResult::DidNotConverge) => IkOutcome::DidNotConverge,
+    }
+}
+
+/// One test's planner.
+pub struct PlannerController {
+    planner: Planner,
+    spec: TestSpec,
+}
+
+impl Controller for PlannerController {
+    fn step(&mut self, observation: &Observation) -> Result<ControlOutput, ControllerError> {
+        let mounts: Vec<PlannerMount> =
+            observation.frames.iter().map(|f| mount(&f.mount)).collect();
+        let frames: Vec<DepthInput<'_>> = observation
+            .frames
+            .iter()
+            .zip(&mounts)
+            .map(|(f, m)| DepthInput {
+                camera_id: &f.camera_id,
+                stamp_ns: f.stamp_ns,
+                intrinsics: f.intrinsics,
+                depth_scale_m: f.depth_scale_m,
+                range: f.range,
+                codec: f.codec,
+                payload: &f.payload,
+                mount: m,
+            })
+            .collect();
+        // The wrist camera's mount, as its frames carry it.
+        let wrist_mount = observation
+            .frames
+            .iter()
+            .find(|f| f.camera_id == observation.detection.camera_id)
+            .map(|f| mount(&f.mount))
+            .unwrap_or(PlannerMount::RobotLink {
+                link: self.planner.model().tip_link().to_owned(),
+                link_from_camera: nalgebra::Isometry3::identity(),
+            });
+        let detection = &observation.detection.detection;
+        let target = detection.target_found.then_some(TargetSighting {
+            stamp_ns: observation.detection.stamp_ns,
+            camera_from_target: detection.camera_from_target,
+            mount: &wrist_mount,
+        });
+        let input = StepInput {
+            stamp_ns: observation.stamp_ns,
+            joint_positions: &observation.joints.positions,
+            frames: &frames,
+            target,
+        };
+        let output = self.planner.step(&input).map_err(|e| ControllerError {
+            case: self.spec.case,
+            configuration: self.spec.configuration,
+            seed: self.spec.seed,
+            message: format!("planner step {}: {e}", observation.step),
+        })?;
+        let command = match output.command {
+            Command::Move {
+                positions,
+                velocities,
+            } => ArmCommand::Move {
+                positions,
+                velocities: Some(velocities),
+            },
+            Command::Hold => ArmCommand::Hold,
+        };
+        let t = output.timings;
+        Ok(ControlOutput {
+            command,
+            report: StepReport {
+                ik: ik_outcome(&output.ik),
+                terms: output.terms.map(|v| TermValues {
+                    f_track: v.track,
+                    f_occl: v.occlusion,
+                    f_col: v.collision,
+                    f_reach: v.reach,
+                    total: v.total,
+                }),
+            },
+            timings: StageTimings {
+                decode_us: t.decode_us,
+                fusion_us: t.fusion_us,
+                sdf_us: t.sdf_us,
+                optimize_us: t.optimize_us,
+                ik_us: t.ik_us,
+                total_us: t.total_us,
+            },
+        })
+    }
+}
+
+impl ControllerFactory for PlannerFactory {
+    fn name(&self) -> &str {
+        "planner"
+    }
+
+    fn make(
+        &self,
+        spec: &TestSpec,
+        sim: &Simulation,
+    ) -> Result<Box<dyn Controller>, ControllerError> {
+        let error = |message: String| ControllerError {
+            case: spec.case,
+            configuration: spec.configuration,
+            seed: spec.seed,
+            message,
+        };
+        let mut config = self.config.clone();
+        config.step_s = sim.scenario().timing.step_s;
+        config.optimizer.set_configuration(spec.configuration);
+        let needs_reach = matches!(
+            spec.configuration,
+            UConfiguration::TrackOcclReach | UConfiguration::All
+        );
+        let reach = match (&self.reach, needs_reach) {
+            (Some(provider), true) => Some(provider()),
+            (None, true) => {
+                return Err(error(
+                    "this configuration needs F_reach, and no reachability map was given"
+                        .to_owned(),
+                ));
+            }
+            (_, false) => None,
+        };
+        let planner =
+            Planner::new(sim.model().clone(), config, reach).map_err(|e| error(e.to_string()))?;
+        Ok(Box::new(PlannerController {
+            planner,
+            spec: *spec,
+        }))
+    }
+}
