@@ -217,6 +217,7 @@ pub fn estimate_target_pose(
 ) -> Result<Option<TargetPose>, FiducialError> {
     camera.validate()?;
     config.validate()?;
+    layout.validate()?;
     struct Seen {
         id: u32,
         target_from_tag: Isometry3<f64>,

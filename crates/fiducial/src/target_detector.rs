@@ -75,6 +75,21 @@ impl TargetDetector {
     ) -> Result<TargetObservation, FiducialError> {
         let camera = &self.config.camera;
         camera.check_image_size(image.width(), image.height())?;
+        if let Some(prior) = prior_camera_from_target {
+            let finite = prior
+                .translation
+                .vector
+                .iter()
+                .chain(prior.rotation.coords.iter())
+                .all(|v| v.is_finite());
+            if !finite {
+                return Err(FiducialError::BadValue {
+                    field: "prior_camera_from_target",
+                    value: f64::NAN,
+                    reason: "pose not finite",
+                });
+            }
+        }
         let detections = self.detector.detect(image)?;
         let layout = &self.config.layout;
         let mut tags = Vec::with_capacity(detections.len());
@@ -109,5 +124,43 @@ impl TargetDetector {
             &self.config.pose,
         )?;
         Ok(TargetObservation { tags, target })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Exposure, RenderOptions, facing_camera, render_target};
+
+    #[test]
+    fn render_then_detect_is_two_calls_and_a_nan_prior_is_an_error() {
+        let camera = CameraIntrinsics::new(457.0, 462.0, 319.5, 239.5, 640, 480).unwrap();
+        let layout = TargetLayout::cube(0.2, 0.16, [0, 1, 2, 3, 4, 5]).unwrap();
+        let truth = facing_camera(&nalgebra::Vector3::new(0.0, 0.05, 0.9), 0.7, 2.0, 0.4);
+        let image = render_target(
+            &camera,
+            &layout,
+            &Exposure::still(truth),
+            &RenderOptions::default(),
+        )
+        .unwrap();
+        let mut detector = TargetDetector::new(TargetDetectorConfig {
+            camera,
+            layout,
+            detector: DetectorConfig::default(),
+            pose: PoseConfig::default(),
+        })
+        .unwrap();
+        let seen = detector.detect(&image, Some(&truth)).unwrap();
+        let target = seen.target.expect("target found");
+        assert!(
+            (target.camera_from_target.translation.vector - truth.translation.vector).norm()
+                < 0.005
+        );
+        assert!(seen.tags.iter().all(|t| t.pose.is_some()));
+        let nan = Isometry3::translation(f64::NAN, 0.0, 1.0);
+        assert!(detector.detect(&image, Some(&nan)).is_err());
+        let small = GrayImage::filled(320, 240, 0).unwrap();
+        assert!(detector.detect(&small, None).is_err());
     }
 }
