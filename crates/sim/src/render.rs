@@ -457,27 +457,8 @@ fn raster_primitive(
             let c2 = r.column(2).into_owned();
             target.raster(rect, |x, y, nearest| {
                 let d = c0 * x + c1 * y + c2;
-                let mut t_near = f64::NEG_INFINITY;
-                let mut t_far = f64::INFINITY;
-                let mut axis = 0;
-                for i in 0..3 {
-                    if d[i].abs() < 1e-15 {
-                        if o[i].abs() > half[i] {
-                            return None;
-                        }
-                        continue;
-                    }
-                    let inv = 1.0 / d[i];
-                    let t1 = (-half[i] - o[i]) * inv;
-                    let t2 = (half[i] - o[i]) * inv;
-                    let (lo, hi) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
-                    if lo > t_near {
-                        t_near = lo;
-                        axis = i;
-                    }
-                    t_far = t_far.min(hi);
-                }
-                if t_near > t_far || t_near <= 0.0 || t_near >= nearest {
+                let (t_near, axis) = crate::shapes::slab(&o, &d, &half)?;
+                if t_near >= nearest {
                     return None;
                 }
                 // The rotation keeps d·d and n·d, so the box frame serves.

@@ -375,9 +375,14 @@ fn ray_capsule(d: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>, radius_m: f
     ray_sphere(d, centre, radius_m)
 }
 
-/// Slab test in the box's frame; returns t and the box-frame normal.
-#[inline]
-fn ray_box(o: &Vector3<f64>, d: &Vector3<f64>, half: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+/// Slab test of the ray `o + t d` against the box `|p| <= half` (box frame): the entry t
+/// (> 0) and the axis of the entry face.
+#[inline(always)]
+pub(crate) fn slab(
+    o: &Vector3<f64>,
+    d: &Vector3<f64>,
+    half: &Vector3<f64>,
+) -> Option<(f64, usize)> {
     let mut t_near = f64::NEG_INFINITY;
     let mut t_far = f64::INFINITY;
     let mut axis = 0;
@@ -389,23 +394,25 @@ fn ray_box(o: &Vector3<f64>, d: &Vector3<f64>, half: &Vector3<f64>) -> Option<(f
             continue;
         }
         let inv = 1.0 / d[i];
-        let mut t1 = (-half[i] - o[i]) * inv;
-        let mut t2 = (half[i] - o[i]) * inv;
-        if t1 > t2 {
-            std::mem::swap(&mut t1, &mut t2);
-        }
-        if t1 > t_near {
-            t_near = t1;
+        let t1 = (-half[i] - o[i]) * inv;
+        let t2 = (half[i] - o[i]) * inv;
+        let (lo, hi) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+        if lo > t_near {
+            t_near = lo;
             axis = i;
         }
-        t_far = t_far.min(t2);
+        t_far = t_far.min(hi);
     }
-    if t_near > t_far || t_near <= 0.0 {
-        return None;
-    }
+    (t_near <= t_far && t_near > 0.0).then_some((t_near, axis))
+}
+
+/// Slab test in the box's frame; returns t and the box-frame normal.
+#[inline]
+fn ray_box(o: &Vector3<f64>, d: &Vector3<f64>, half: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+    let (t, axis) = slab(o, d, half)?;
     let mut normal = Vector3::zeros();
     normal[axis] = -d[axis].signum();
-    Some((t_near, normal))
+    Some((t, normal))
 }
 
 #[cfg(test)]
