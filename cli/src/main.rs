@@ -12,6 +12,7 @@ mod codec;
 mod detect;
 mod eval;
 mod exit;
+mod reach;
 mod robot;
 mod robot_ik;
 mod wire;
@@ -32,6 +33,8 @@ enum Command {
     Robot(robot::Args),
     /// Depth codecs: compression ratio and speed on 16-bit depth PNGs.
     Codec(codec::Args),
+    /// Reachability maps: build, inspect, query, render a layer, check against IK.
+    Reachability(reach::Args),
     /// Fiducials: find AprilTag 36h11 tags in a PNG, print ids, corners and poses.
     Detect(detect::Args),
     /// Lock-step evaluation: the paper's Tables I and II, beside the paper's numbers.
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         Command::Wire(args) => wire::run(args),
         Command::Robot(args) => robot::run(args),
         Command::Codec(args) => codec::run(args),
+        Command::Reachability(args) => reach::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Eval(args) => eval::run(args),
     };

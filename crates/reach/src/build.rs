@@ -260,7 +260,22 @@ pub struct BuildReport {
     pub propagation_s: f64,
     pub restarts_s: f64,
     pub total_s: f64,
+    /// CPU seconds (user + system, all threads) the process used during the build, where
+    /// the OS tells (Linux): on a shared machine the load-independent figure.
+    pub cpu_s: Option<f64>,
     pub threads: usize,
+}
+
+/// The process's CPU time so far (user + system), from `/proc/self/stat` (Linux; its
+/// fields 14 and 15, in clock ticks of 1/100 s).
+pub fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name (field 2) may hold spaces; the fields after it follow its `)`.
+    let rest = stat.get(stat.rfind(')')? + 2..)?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 const UNSOLVED: u8 = u8::MAX;
@@ -332,6 +347,7 @@ pub fn build(
 ) -> Result<(ReachabilityMap, BuildReport), ReachError> {
     config.validate()?;
     let started = Instant::now();
+    let cpu_at_start = process_cpu_s();
     let mut model = model.clone();
     model.set_world_from_base(Isometry3::identity());
     let bound = ReachBound::of(&model);
@@ -561,6 +577,9 @@ pub fn build(
         propagation_s,
         restarts_s,
         total_s: started.elapsed().as_secs_f64(),
+        cpu_s: process_cpu_s()
+            .zip(cpu_at_start)
+            .map(|(end, start)| end - start),
         threads,
     };
     let map = ReachabilityMap::from_parts(
@@ -653,4 +672,76 @@ fn forward_sample(
     })?;
     bar.finish_and_clear();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn configuration_is_validated() {
+        assert!(BuildConfig::default().validate().is_ok());
+        let few = BuildConfig {
+            orientations: 49,
+            ..BuildConfig::default()
+        };
+        assert!(few.validate().is_err());
+        let nan = BuildConfig {
+            resolution_m: f64::NAN,
+            ..BuildConfig::default()
+        };
+        assert!(nan.validate().is_err());
+        let text = "resolution_m = 0.1\nunknown = 3\n";
+        assert!(toml::from_str::<BuildConfig>(text).is_err());
+    }
+
+    #[test]
+    fn the_hash_follows_every_parameter_that_changes_the_map() {
+        let base = BuildConfig::default();
+        let variants = [
+            BuildConfig {
+                seed: 1,
+                ..base.clone()
+            },
+            BuildConfig {
+                resolution_m: 0.04,
+                ..base.clone()
+            },
+            BuildConfig {
+                orientations: 80,
+                ..base.clone()
+            },
+            BuildConfig {
+                center_in_base: Some([0.0, 0.0, 0.36]),
+                ..base.clone()
+            },
+            BuildConfig {
+                position_tolerance_m: 2e-3,
+                ..base.clone()
+            },
+            BuildConfig {
+                propagation_passes: 3,
+                ..base.clone()
+            },
+        ];
+        for v in &variants {
+            assert_ne!(v.hash(), base.hash(), "{v:?}");
+        }
+        assert_eq!(base.hash(), BuildConfig::default().hash());
+    }
+
+    #[test]
+    fn process_cpu_time_is_read_and_grows() {
+        let Some(start) = process_cpu_s() else {
+            return; // not Linux
+        };
+        let mut x = 0u64;
+        let t = Instant::now();
+        while t.elapsed().as_millis() < 100 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        }
+        std::hint::black_box(x);
+        let end = process_cpu_s().unwrap();
+        assert!(end >= start);
+    }
 }

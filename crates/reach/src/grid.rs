@@ -100,56 +100,51 @@ impl Grid {
         }
     }
 
-    /// The trilinear stencil of `p` (finite), with weight derivatives.
+    /// The trilinear stencil of `p` (finite), with weight derivatives. Corner `c` is
+    /// offset by `(c & 1, (c >> 1) & 1, (c >> 2) & 1)` cells from the lower one.
+    #[inline]
     pub(crate) fn corners(&self, p: &Point3<f64>) -> Corners {
         let inv = 1.0 / self.resolution_m;
-        let u = (p - self.min_corner_in_base) * inv - Vector3::repeat(0.5);
-        let mut base = [0i64; 3];
-        let mut frac = [0.0; 3];
+        let u = (p - self.min_corner_in_base) * inv;
+        let mut lower = [0i64; 3];
+        // Per axis: the weights of the lower and upper corner, and whether each is inside.
+        let mut w = [[0.0; 2]; 3];
+        let mut inside = [[false; 2]; 3];
         for a in 0..3 {
             // Clamp far-away points so the index arithmetic stays in range; such points
             // have every corner outside and score 0 anyway.
-            let ua = u[a].clamp(-2.0, self.dims[a] as f64 + 1.0);
+            let ua = (u[a] - 0.5).clamp(-2.0, self.dims[a] as f64 + 1.0);
             let f = ua.floor();
-            base[a] = f as i64;
-            frac[a] = ua - f;
+            let i = f as i64;
+            let frac = ua - f;
+            lower[a] = i;
+            w[a] = [1.0 - frac, frac];
+            let n = self.dims[a] as i64;
+            inside[a] = [i >= 0 && i < n, i + 1 >= 0 && i + 1 < n];
         }
+        let stride = [
+            1i64,
+            self.dims[0] as i64,
+            (self.dims[0] * self.dims[1]) as i64,
+        ];
+        let base = lower[0] + lower[1] * stride[1] + lower[2] * stride[2];
         let mut corners = Corners {
             cells: [usize::MAX; 8],
             weights: [0.0; 8],
             d_weights: [Vector3::zeros(); 8],
         };
         for c in 0..8 {
-            let bit = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
-            let mut inside = true;
-            let mut ijk = [0usize; 3];
-            let mut w = [0.0; 3];
-            let mut dw = [0.0; 3];
-            for a in 0..3 {
-                let i = base[a] + bit[a] as i64;
-                if i < 0 || i >= self.dims[a] as i64 {
-                    inside = false;
-                } else {
-                    ijk[a] = i as usize;
-                }
-                if bit[a] == 1 {
-                    w[a] = frac[a];
-                    dw[a] = inv;
-                } else {
-                    w[a] = 1.0 - frac[a];
-                    dw[a] = -inv;
-                }
-            }
-            if !inside {
+            let (bx, by, bz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
+            if !(inside[0][bx] && inside[1][by] && inside[2][bz]) {
                 continue;
             }
-            corners.cells[c] = self.index(ijk);
-            corners.weights[c] = w[0] * w[1] * w[2];
-            corners.d_weights[c] = Vector3::new(
-                dw[0] * w[1] * w[2],
-                w[0] * dw[1] * w[2],
-                w[0] * w[1] * dw[2],
-            );
+            let sign = |b: usize| if b == 1 { inv } else { -inv };
+            corners.cells[c] =
+                (base + bx as i64 + by as i64 * stride[1] + bz as i64 * stride[2]) as usize;
+            let (wx, wy, wz) = (w[0][bx], w[1][by], w[2][bz]);
+            corners.weights[c] = wx * wy * wz;
+            corners.d_weights[c] =
+                Vector3::new(sign(bx) * wy * wz, wx * sign(by) * wz, wx * wy * sign(bz));
         }
         corners
     }

@@ -32,8 +32,11 @@ pub const DEFAULT_KERNEL_RADIUS_FACTOR: f64 = 1.25;
 pub struct OrientationSet {
     /// The members, as rotations `base_from_tip` (the tip's orientation in the base).
     pub quaternions: Vec<UnitQuaternion<f64>>,
-    /// The same as `[x, y, z, w]`, for the hot loops.
+    /// The same as `[x, y, z, w]`.
     pub(crate) packed: Vec<[f64; 4]>,
+    /// The same by component, in blocks of 64 (padded with zero quaternions, which never
+    /// fall inside a kernel), for the query's vectorised dot products.
+    pub(crate) blocks: Vec<[[f64; 64]; 4]>,
     /// The largest angle from any rotation to its nearest member, radians (estimated over
     /// a fixed probe set).
     pub covering_radius_rad: f64,
@@ -52,9 +55,16 @@ impl OrientationSet {
         covering_radius_rad: f64,
     ) -> Self {
         let packed = orientation::pack(&quaternions);
+        let mut blocks = vec![[[0.0; 64]; 4]; packed.len().div_ceil(64)];
+        for (k, q) in packed.iter().enumerate() {
+            for (c, v) in q.iter().enumerate() {
+                blocks[k / 64][c][k % 64] = *v;
+            }
+        }
         Self {
             quaternions,
             packed,
+            blocks,
             covering_radius_rad,
         }
     }
@@ -285,21 +295,16 @@ impl ReachabilityMap {
             return ScoreGradient::default();
         }
         let c = self.grid.corners(&p);
-        // Corners outside the grid count 0; gather the live ones once.
-        let mut live = [(0usize, 0.0f64, Vector3::zeros()); 8];
-        let mut n_live = 0;
-        for i in 0..8 {
-            if c.cells[i] != usize::MAX {
-                live[n_live] = (
-                    c.cells[i] * self.words_per_cell,
-                    c.weights[i],
-                    c.d_weights[i],
-                );
-                n_live += 1;
+        // The corners' cell data offsets; corners outside the grid have weight 0 and read
+        // an all-zero word.
+        let offsets = c.cells.map(|cell| {
+            if cell == usize::MAX {
+                usize::MAX
+            } else {
+                cell * self.words_per_cell
             }
-        }
-        let live = &live[..n_live];
-        // Σ_k w_k a_k, Σ_k w_k, and the gradients' sums, in one pass over the set.
+        });
+        // Σ_k w_k a_k, Σ_k w_k, and the gradients' sums, over the set in blocks of 64.
         let mut num = 0.0;
         let mut den = 0.0;
         let mut d_num_p = Vector3::zeros();
@@ -307,36 +312,45 @@ impl ReachabilityMap {
         let mut d_den_r = Vector3::zeros();
         let qc = q.coords;
         let (qw, qv) = (qc.w, Vector3::new(qc.x, qc.y, qc.z));
-        let s_h = kernel_s_h(kernel);
+        let s_h = kernel.support_s();
         let inv = 1.0 / s_h;
-        for (k, m) in self.orientations.packed.iter().enumerate() {
-            let d = m[0] * qc.x + m[1] * qc.y + m[2] * qc.z + m[3] * qc.w;
-            let s = 1.0 - d * d;
-            if s >= s_h {
-                continue;
+        let mut dots = [0.0f64; 64];
+        for (b, block) in self.orientations.blocks.iter().enumerate() {
+            for j in 0..64 {
+                dots[j] = block[0][j] * qc.x
+                    + block[1][j] * qc.y
+                    + block[2][j] * qc.z
+                    + block[3][j] * qc.w;
             }
-            let x = 1.0 - s * inv;
-            let w = x * x * x;
-            let (word, bit) = (k / 64, k % 64);
-            let mut a = 0.0;
-            let mut da = Vector3::zeros();
-            for &(offset, t, dt) in live {
-                if (self.bits[offset + word] >> bit) & 1 == 1 {
-                    a += t;
+            let words = offsets.map(|o| if o == usize::MAX { 0 } else { self.bits[o + b] });
+            for (j, &d) in dots.iter().enumerate() {
+                let s = 1.0 - d * d;
+                if s >= s_h {
+                    continue;
+                }
+                let x = 1.0 - s * inv;
+                let w = x * x * x;
+                let mut a = 0.0;
+                let mut da = Vector3::zeros();
+                for ((word, weight), d_weight) in words.iter().zip(&c.weights).zip(&c.d_weights) {
+                    let bit = ((word >> j) & 1) as f64;
+                    a += bit * weight;
                     if gradient {
-                        da += dt;
+                        da += d_weight * bit;
                     }
                 }
-            }
-            num += w * a;
-            den += w;
-            if gradient {
-                let vk = Vector3::new(m[0], m[1], m[2]);
-                let dd = 0.5 * (vk * qw - qv * m[3] + qv.cross(&vk));
-                let dw = dd * (6.0 * d * x * x * inv);
-                d_num_p += da * w;
-                d_num_r += dw * a;
-                d_den_r += dw;
+                num += w * a;
+                den += w;
+                if gradient {
+                    let k = b * 64 + j;
+                    let m = &self.orientations.packed[k];
+                    let vk = Vector3::new(m[0], m[1], m[2]);
+                    let dd = 0.5 * (vk * qw - qv * m[3] + qv.cross(&vk));
+                    let dw = dd * (6.0 * d * x * x * inv);
+                    d_num_p += da * w;
+                    d_num_r += dw * a;
+                    d_den_r += dw;
+                }
             }
         }
         if den <= 0.0 {
@@ -344,10 +358,10 @@ impl ReachabilityMap {
             let (k, _) = self.orientations.nearest(q);
             let (word, bit) = (k / 64, k % 64);
             let mut out = ScoreGradient::default();
-            for &(offset, t, dt) in live {
-                if (self.bits[offset + word] >> bit) & 1 == 1 {
-                    out.value += t;
-                    out.position += dt;
+            for ((&o, weight), d_weight) in offsets.iter().zip(&c.weights).zip(&c.d_weights) {
+                if o != usize::MAX && (self.bits[o + word] >> bit) & 1 == 1 {
+                    out.value += weight;
+                    out.position += d_weight;
                 }
             }
             out.value = out.value.clamp(0.0, 1.0);
@@ -364,10 +378,6 @@ impl ReachabilityMap {
         }
         out
     }
-}
-
-fn kernel_s_h(kernel: &OrientationKernel) -> f64 {
-    (0.5 * kernel.radius_rad()).sin().powi(2).max(1e-12)
 }
 
 fn finite_point(p: &Point3<f64>) -> bool {

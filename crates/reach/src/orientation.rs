@@ -123,6 +123,11 @@ impl OrientationKernel {
         self.radius_rad
     }
 
+    /// `sin²(h/2)`: the kernel's support in `s = 1 − ⟨q, q_k⟩²`.
+    pub(crate) fn support_s(&self) -> f64 {
+        self.s_h
+    }
+
     /// The members of `set` with a non-zero weight for `q`, into `out` (cleared first);
     /// with `gradients`, each weight's derivative too (else zeros).
     pub fn weights(

@@ -253,7 +253,7 @@ pub fn render_layer(map: &ReachabilityMap, z_m: f64, score: LayerScore) -> (Canv
         xl,
         black,
     );
-    canvas.text(4, MARGIN_TOP.saturating_sub(20), "y [m]", black);
+    canvas.text(10, MARGIN_TOP.saturating_sub(22), "y [m]", black);
     let title = match score {
         LayerScore::Position => format!("V(p)   z = {z_m:.2} m"),
         LayerScore::Pose(_) => format!("V(p,R)   z = {z_m:.2} m"),
