@@ -34,8 +34,8 @@ pub struct ReportError {
     pub source: std::io::Error,
 }
 
-/// The test whose trace the report plots: the first test of the paper's method in the
-/// first case with obstacles, else the first test.
+/// The test whose trace the report plots: the first test of the paper's method with
+/// obstacles, else the first with obstacles, else the first test.
 pub fn trace_test(run: &EvalRun) -> Option<&TestResult> {
     use sightline_planner::config::UConfiguration;
     run.tests
@@ -44,6 +44,11 @@ pub fn trace_test(run: &EvalRun) -> Option<&TestResult> {
             t.spec.configuration == UConfiguration::All
                 && !t.obstacle_speeds_m_per_s.is_empty()
                 && t.records.iter().any(|r| r.nearest_obstacle_m.is_some())
+        })
+        .or_else(|| {
+            run.tests
+                .iter()
+                .find(|t| t.records.iter().any(|r| r.nearest_obstacle_m.is_some()))
         })
         .or_else(|| run.tests.first())
 }
@@ -66,7 +71,7 @@ pub fn write_report(
                 "Tracking rate per configuration of U",
                 "tracking rate",
                 summary,
-                |r| r.tracking_rate,
+                |r, _| r.tracking_rate,
             ),
         ),
         (
@@ -75,7 +80,7 @@ pub fn write_report(
                 "IK failure rate per configuration of U",
                 "IK failure rate",
                 summary,
-                |r| r.ik_failure_rate,
+                |r, _| r.ik_failure_rate,
             ),
         ),
         (
@@ -84,7 +89,7 @@ pub fn write_report(
                 "Share of tests failed by collision per configuration of U",
                 "failures / tests",
                 summary,
-                |r| f64::from(r.collision_failures) / 50.0,
+                |r, tests| f64::from(r.collision_failures) / f64::from(tests.max(1)),
             ),
         ),
     ];

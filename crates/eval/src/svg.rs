@@ -60,12 +60,13 @@ fn y_axis(out: &mut String, y_max: f64, ticks: usize, label: &str) {
 }
 
 /// Grouped bars per case: one bar per configuration, ours solid and the paper's as an
-/// outlined bar beside it. `value` picks the number from a row.
+/// outlined bar beside it. `value` picks the number from a row (given its test count; the
+/// paper ran 50 per row).
 pub fn rows_bar_chart(
     title: &str,
     y_label: &str,
     summary: &Summary,
-    value: fn(&crate::report::RowNumbers) -> f64,
+    value: fn(&crate::report::RowNumbers, u32) -> f64,
 ) -> String {
     let mut cases: Vec<String> = Vec::new();
     for r in &summary.rows {
@@ -85,7 +86,7 @@ pub fn rows_bar_chart(
         let x0 = LEFT + ci as f64 * group_w + group_w * 0.1;
         for (ri, row) in rows.iter().enumerate() {
             let colour = COLOURS[ri % COLOURS.len()];
-            let ours = value(&row.ours).clamp(0.0, 1.0);
+            let ours = value(&row.ours, row.tests).clamp(0.0, 1.0);
             let x = x0 + ri as f64 * 2.0 * bar_w;
             let h = plot_h * ours;
             let _ = writeln!(
@@ -96,7 +97,7 @@ pub fn rows_bar_chart(
                 escape(case),
                 escape(&row.label)
             );
-            if let Some(paper) = row.paper.as_ref().map(value) {
+            if let Some(paper) = row.paper.as_ref().map(|p| value(p, 50)) {
                 let h = plot_h * paper.clamp(0.0, 1.0);
                 let _ = writeln!(
                     out,
