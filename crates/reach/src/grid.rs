@@ -100,20 +100,56 @@ impl Grid {
         }
     }
 
+    /// The trilinear stencil of `p` (finite) without derivatives: the corner cells
+    /// (`usize::MAX` outside the grid) and their weights, as [`Grid::corners`] orders them.
+    #[inline]
+    #[allow(clippy::needless_range_loop)] // fixed-size index loops, unrolled
+    pub(crate) fn corner_weights(&self, p: &Point3<f64>) -> ([usize; 8], [f64; 8]) {
+        let inv = 1.0 / self.resolution_m;
+        let mut lower = [0i64; 3];
+        let mut w = [[0.0; 2]; 3];
+        let mut inside = [[false; 2]; 3];
+        for a in 0..3 {
+            let ua = ((p[a] - self.min_corner_in_base[a]) * inv - 0.5)
+                .clamp(-2.0, self.dims[a] as f64 + 1.0);
+            let f = ua.floor();
+            let i = f as i64;
+            lower[a] = i;
+            w[a] = [1.0 - (ua - f), ua - f];
+            let n = self.dims[a] as i64;
+            inside[a] = [i >= 0 && i < n, i + 1 >= 0 && i + 1 < n];
+        }
+        let sy = self.dims[0] as i64;
+        let sz = (self.dims[0] * self.dims[1]) as i64;
+        let base = lower[0] + lower[1] * sy + lower[2] * sz;
+        let offsets = [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1];
+        let mut cells = [usize::MAX; 8];
+        let mut weights = [0.0; 8];
+        for c in 0..8 {
+            let (bx, by, bz) = (c & 1, (c >> 1) & 1, c >> 2);
+            if inside[0][bx] && inside[1][by] && inside[2][bz] {
+                cells[c] = (base + offsets[c]) as usize;
+                weights[c] = w[0][bx] * w[1][by] * w[2][bz];
+            }
+        }
+        (cells, weights)
+    }
+
     /// The trilinear stencil of `p` (finite), with weight derivatives. Corner `c` is
     /// offset by `(c & 1, (c >> 1) & 1, (c >> 2) & 1)` cells from the lower one.
     #[inline]
+    #[allow(clippy::needless_range_loop)] // fixed-size index loops, unrolled
     pub(crate) fn corners(&self, p: &Point3<f64>) -> Corners {
         let inv = 1.0 / self.resolution_m;
-        let u = (p - self.min_corner_in_base) * inv;
         let mut lower = [0i64; 3];
-        // Per axis: the weights of the lower and upper corner, and whether each is inside.
+        // Per axis: the weights of the lower and upper corner and their derivatives.
         let mut w = [[0.0; 2]; 3];
         let mut inside = [[false; 2]; 3];
         for a in 0..3 {
             // Clamp far-away points so the index arithmetic stays in range; such points
             // have every corner outside and score 0 anyway.
-            let ua = (u[a] - 0.5).clamp(-2.0, self.dims[a] as f64 + 1.0);
+            let ua = ((p[a] - self.min_corner_in_base[a]) * inv - 0.5)
+                .clamp(-2.0, self.dims[a] as f64 + 1.0);
             let f = ua.floor();
             let i = f as i64;
             let frac = ua - f;
@@ -122,29 +158,29 @@ impl Grid {
             let n = self.dims[a] as i64;
             inside[a] = [i >= 0 && i < n, i + 1 >= 0 && i + 1 < n];
         }
-        let stride = [
-            1i64,
-            self.dims[0] as i64,
-            (self.dims[0] * self.dims[1]) as i64,
-        ];
-        let base = lower[0] + lower[1] * stride[1] + lower[2] * stride[2];
+        let sy = self.dims[0] as i64;
+        let sz = (self.dims[0] * self.dims[1]) as i64;
+        let base = lower[0] + lower[1] * sy + lower[2] * sz;
+        let offsets = [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1];
+        let signs = [-inv, inv];
         let mut corners = Corners {
             cells: [usize::MAX; 8],
             weights: [0.0; 8],
             d_weights: [Vector3::zeros(); 8],
         };
         for c in 0..8 {
-            let (bx, by, bz) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
+            let (bx, by, bz) = (c & 1, (c >> 1) & 1, c >> 2);
             if !(inside[0][bx] && inside[1][by] && inside[2][bz]) {
                 continue;
             }
-            let sign = |b: usize| if b == 1 { inv } else { -inv };
-            corners.cells[c] =
-                (base + bx as i64 + by as i64 * stride[1] + bz as i64 * stride[2]) as usize;
             let (wx, wy, wz) = (w[0][bx], w[1][by], w[2][bz]);
+            corners.cells[c] = (base + offsets[c]) as usize;
             corners.weights[c] = wx * wy * wz;
-            corners.d_weights[c] =
-                Vector3::new(sign(bx) * wy * wz, wx * sign(by) * wz, wx * wy * sign(bz));
+            corners.d_weights[c] = Vector3::new(
+                signs[bx] * wy * wz,
+                wx * signs[by] * wz,
+                wx * wy * signs[bz],
+            );
         }
         corners
     }
@@ -176,6 +212,8 @@ mod tests {
     fn trilinear_weights_sum_to_one_inside_and_reproduce_centres() {
         let g = Grid::cube(Point3::origin(), 0.5, 0.1);
         let c = g.corners(&Point3::new(0.013, -0.071, 0.22));
+        let (cells, weights) = g.corner_weights(&Point3::new(0.013, -0.071, 0.22));
+        assert_eq!((cells, weights), (c.cells, c.weights));
         let sum: f64 = c.weights.iter().sum();
         assert!((sum - 1.0).abs() < 1e-12);
         let d: Vector3<f64> = c.d_weights.iter().sum();

@@ -13,7 +13,7 @@
 //! - [`PlacedMap`]: either of them (by [`ReachMode`]) for world-frame camera poses.
 //!
 //! Maps live in the robot's base frame and the chain's tip frame (the planner's tip is
-//! `camera_optical_frame`). Files carry a header ([`format`]) naming the robot and a hash
+//! `camera_optical_frame`). Files carry a header ([`mod@format`]) naming the robot and a hash
 //! of the chain ([`ChainId`]); [`cache::load_or_build`] finds a cached map or builds one.
 //!
 //! ```no_run
@@ -30,6 +30,28 @@
 //! # let world_from_camera = nalgebra::Isometry3::identity();
 //! let v = placed.score(&world_from_camera);
 //! ```
+
+//!
+//! # For the planner
+//!
+//! `sightline_planner::ReachabilityScore` (the trait F_reach reads) is implemented for
+//! [`PlacedMap`] in the planner crate (this crate does not depend on it):
+//!
+//! ```text
+//! impl ReachabilityScore for sightline_reach::PlacedMap {
+//!     fn score(&self, world_from_camera: &Isometry3<f64>) -> f64 {
+//!         PlacedMap::score(self, world_from_camera)
+//!     }
+//!     fn score_and_gradient(&self, world_from_camera: &Isometry3<f64>) -> (f64, PoseGradient) {
+//!         let g = PlacedMap::score_and_gradient(self, world_from_camera);
+//!         (g.value, PoseGradient { position: g.position, rotation_in_world: g.rotation })
+//!     }
+//! }
+//! ```
+//!
+//! The gradient conventions are the same (world frame; rotation per radian of a world-frame
+//! rotation vector applied on the left). [`ReachQueryConfig`] (serde, `mode = "position" |
+//! "pose"`, `kernel_radius_rad`) chooses `V(p)` or `V(p, R)`.
 
 pub mod build;
 pub mod cache;

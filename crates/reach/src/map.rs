@@ -241,11 +241,11 @@ impl ReachabilityMap {
         if !finite_point(p_in_base) {
             return 0.0;
         }
-        let c = self.grid.corners(p_in_base);
+        let (cells, weights) = self.grid.corner_weights(p_in_base);
         let mut v = 0.0;
-        for i in 0..8 {
-            if c.cells[i] != usize::MAX {
-                v += c.weights[i] * self.cell_score(c.cells[i]);
+        for (&cell, weight) in cells.iter().zip(&weights) {
+            if cell != usize::MAX {
+                v += weight * self.cell_score(cell);
             }
         }
         v.clamp(0.0, 1.0)
@@ -283,6 +283,9 @@ impl ReachabilityMap {
         self.pose_query(base_from_tip, kernel, true)
     }
 
+    // Indexed loops over fixed-size arrays: they vectorise, where iterator adapters here
+    // were left as calls.
+    #[allow(clippy::needless_range_loop)]
     fn pose_query(
         &self,
         base_from_tip: &Isometry3<f64>,
@@ -297,71 +300,94 @@ impl ReachabilityMap {
         let c = self.grid.corners(&p);
         // The corners' cell data offsets; corners outside the grid have weight 0 and read
         // an all-zero word.
-        let offsets = c.cells.map(|cell| {
-            if cell == usize::MAX {
-                usize::MAX
-            } else {
-                cell * self.words_per_cell
+        let mut offsets = [usize::MAX; 8];
+        for i in 0..8 {
+            if c.cells[i] != usize::MAX {
+                offsets[i] = c.cells[i] * self.words_per_cell;
             }
-        });
-        // Σ_k w_k a_k, Σ_k w_k, and the gradients' sums, over the set in blocks of 64.
+        }
+        // V = Σ_k w_k a_k / Σ_k w_k with a_k = Σ_corners t_c b_ck, over the set in blocks
+        // of 64: kernel weights for the whole block (branch-free), then only the members
+        // inside the kernel's support (a bit mask) and reachable at a corner are summed.
         let mut num = 0.0;
         let mut den = 0.0;
-        let mut d_num_p = Vector3::zeros();
+        let mut d_num_p = [0.0; 3];
         let mut d_num_r = Vector3::zeros();
         let mut d_den_r = Vector3::zeros();
         let qc = q.coords;
-        let (qw, qv) = (qc.w, Vector3::new(qc.x, qc.y, qc.z));
-        let s_h = kernel.support_s();
-        let inv = 1.0 / s_h;
+        let (qx, qy, qz, qw) = (qc.x, qc.y, qc.z, qc.w);
+        let qv = Vector3::new(qx, qy, qz);
+        let inv = 1.0 / kernel.support_s();
         let mut dots = [0.0f64; 64];
+        let mut weights = [0.0f64; 64];
         for (b, block) in self.orientations.blocks.iter().enumerate() {
+            let mut support = 0u64;
             for j in 0..64 {
-                dots[j] = block[0][j] * qc.x
-                    + block[1][j] * qc.y
-                    + block[2][j] * qc.z
-                    + block[3][j] * qc.w;
+                let d = block[0][j] * qx + block[1][j] * qy + block[2][j] * qz + block[3][j] * qw;
+                let x = (1.0 - (1.0 - d * d) * inv).max(0.0);
+                dots[j] = d;
+                weights[j] = x * x * x;
+                support |= u64::from(x > 0.0) << j;
             }
-            let words = offsets.map(|o| if o == usize::MAX { 0 } else { self.bits[o + b] });
-            for (j, &d) in dots.iter().enumerate() {
-                let s = 1.0 - d * d;
-                if s >= s_h {
-                    continue;
+            if support == 0 {
+                continue;
+            }
+            let mut words = [0u64; 8];
+            for i in 0..8 {
+                if offsets[i] != usize::MAX {
+                    words[i] = self.bits[offsets[i] + b] & support;
                 }
-                let x = 1.0 - s * inv;
-                let w = x * x * x;
-                let mut a = 0.0;
-                let mut da = Vector3::zeros();
-                for ((word, weight), d_weight) in words.iter().zip(&c.weights).zip(&c.d_weights) {
-                    let bit = ((word >> j) & 1) as f64;
-                    a += bit * weight;
-                    if gradient {
-                        da += d_weight * bit;
+            }
+            let mut m = support;
+            while m != 0 {
+                den += weights[m.trailing_zeros() as usize];
+                m &= m - 1;
+            }
+            for i in 0..8 {
+                let mut sum = 0.0;
+                let mut m = words[i];
+                while m != 0 {
+                    sum += weights[m.trailing_zeros() as usize];
+                    m &= m - 1;
+                }
+                num += c.weights[i] * sum;
+                if gradient {
+                    for a in 0..3 {
+                        d_num_p[a] += c.d_weights[i][a] * sum;
                     }
                 }
-                num += w * a;
-                den += w;
-                if gradient {
-                    let k = b * 64 + j;
-                    let m = &self.orientations.packed[k];
-                    let vk = Vector3::new(m[0], m[1], m[2]);
-                    let dd = 0.5 * (vk * qw - qv * m[3] + qv.cross(&vk));
+            }
+            if gradient {
+                let mut m = support;
+                while m != 0 {
+                    let j = m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let mut a = 0.0;
+                    for i in 0..8 {
+                        a += c.weights[i] * ((words[i] >> j) & 1) as f64;
+                    }
+                    // ∂w/∂δω = (∂w/∂s)(∂s/∂d)(∂d/∂δω) = (−3x²/s_h)(−2d)·½(w v_k − w_k v + v × v_k).
+                    let m_k = &self.orientations.packed[b * 64 + j];
+                    let vk = Vector3::new(m_k[0], m_k[1], m_k[2]);
+                    let d = dots[j];
+                    let x = 1.0 - (1.0 - d * d) * inv;
+                    let dd = 0.5 * (vk * qw - qv * m_k[3] + qv.cross(&vk));
                     let dw = dd * (6.0 * d * x * x * inv);
-                    d_num_p += da * w;
                     d_num_r += dw * a;
                     d_den_r += dw;
                 }
             }
         }
+        let d_num_p = Vector3::from(d_num_p);
         if den <= 0.0 {
             // The kernel is narrower than the set's gaps here: use the nearest member.
             let (k, _) = self.orientations.nearest(q);
             let (word, bit) = (k / 64, k % 64);
             let mut out = ScoreGradient::default();
-            for ((&o, weight), d_weight) in offsets.iter().zip(&c.weights).zip(&c.d_weights) {
-                if o != usize::MAX && (self.bits[o + word] >> bit) & 1 == 1 {
-                    out.value += weight;
-                    out.position += d_weight;
+            for i in 0..8 {
+                if offsets[i] != usize::MAX && (self.bits[offsets[i] + word] >> bit) & 1 == 1 {
+                    out.value += c.weights[i];
+                    out.position += c.d_weights[i];
                 }
             }
             out.value = out.value.clamp(0.0, 1.0);
