@@ -1,1 +1,14 @@
-//! Planner service: fuses cameras into the map, solves the pose optimisation and IK, publishes joint commands.
+//! Planner service: subscribes to every camera under the deployment prefix and to the arm's
+//! joint state, runs the paper's control step ([`sightline_planner::Planner::step`]) at a
+//! fixed rate on the newest data, and publishes joint commands and its status.
+//!
+//! - [`settings`]: the documented settings, validated at load.
+//! - [`inputs`]: what has arrived, decoded and verified, with per-camera clock estimates.
+//! - [`service`]: the Zenoh wiring and the control loop.
+
+pub mod inputs;
+pub mod service;
+pub mod settings;
+
+pub use service::{Args, ServiceError, run};
+pub use settings::Settings;

@@ -1,0 +1,281 @@
+//! What the planner has heard: the newest frame and detection of every camera, every
+//! camera's mount, the arm's joint states, and per-camera clock offsets. Zenoh callbacks
+//! write here; the control loop reads. Plain data, tested without a network.
+
+use std::collections::{HashMap, VecDeque};
+
+use sightline_planner::CameraMount;
+use sightline_schemas::{
+    CameraInfo, DepthFrame, JointState, MarkerDetections, MountKind, WireMessage,
+};
+
+/// Per-camera estimate of how far its clock runs ahead of ours.
+///
+/// Every frame gives `received − stamp` = latency − offset (offset: camera clock minus
+/// ours). Latency is never negative, so the smallest value over a window bounds the
+/// offset: when it is negative, the camera's clock is ahead by at least that much.
+#[derive(Debug, Clone, Default)]
+pub struct ClockEstimate {
+    window: VecDeque<i64>,
+}
+
+impl ClockEstimate {
+    const WINDOW: usize = 64;
+
+    pub fn observe(&mut self, stamp_ns: i64, received_ns: i64) {
+        if self.window.len() == Self::WINDOW {
+            self.window.pop_front();
+        }
+        self.window.push_back(received_ns - stamp_ns);
+    }
+
+    /// How far the camera's stamps run ahead of our clock (ns, ≥ 0), as far as the
+    /// evidence shows.
+    pub fn ahead_ns(&self) -> i64 {
+        self.window.iter().copied().min().map_or(0, |m| (-m).max(0))
+    }
+}
+
+/// Counts of what was refused, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub malformed_depth: u64,
+    pub malformed_markers: u64,
+    pub malformed_state: u64,
+    pub malformed_info: u64,
+    pub state_joint_mismatch: u64,
+    pub frames_without_info: u64,
+    pub stale_frames: u64,
+    pub clock_corrected_frames: u64,
+}
+
+#[derive(Debug, Default)]
+pub struct CameraInputs {
+    pub mount: Option<CameraMount>,
+    pub frame: Option<DepthFrame>,
+    pub frame_fresh: bool,
+    pub detection: Option<MarkerDetections>,
+    pub detection_fresh: bool,
+    pub clock: ClockEstimate,
+}
+
+/// A joint state in the model's joint order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmState {
+    pub stamp_ns: i64,
+    pub received_ns: i64,
+    pub positions: Vec<f64>,
+}
+
+/// Everything heard so far.
+#[derive(Debug)]
+pub struct Inputs {
+    joint_names: Vec<String>,
+    pub cameras: HashMap<String, CameraInputs>,
+    /// Joint states since the control loop last took them, oldest first.
+    pub new_states: Vec<ArmState>,
+    pub latest_state: Option<ArmState>,
+    pub counters: Counters,
+}
+
+/// The planner's mount type for a camera's wire mount.
+pub fn mount_of(info: &CameraInfo) -> CameraMount {
+    match info.mount.kind {
+        MountKind::World => CameraMount::World {
+            world_from_camera: info.mount.parent_from_camera,
+        },
+        MountKind::RobotLink => CameraMount::RobotLink {
+            link: info.mount.parent_frame.clone(),
+            link_from_camera: info.mount.parent_from_camera,
+        },
+    }
+}
+
+impl Inputs {
+    /// Inputs for a robot whose joints (in model order) are `joint_names`.
+    pub fn new(joint_names: Vec<String>) -> Self {
+        Self {
+            joint_names,
+            cameras: HashMap::new(),
+            new_states: Vec::new(),
+            latest_state: None,
+            counters: Counters::default(),
+        }
+    }
+
+    pub fn on_depth(
+        &mut self,
+        bytes: &[u8],
+        received_ns: i64,
+    ) -> Result<(), sightline_schemas::WireError> {
+        let frame =
+            DepthFrame::decode(bytes).inspect_err(|_| self.counters.malformed_depth += 1)?;
+        let camera = self.cameras.entry(frame.camera_id.clone()).or_default();
+        camera.clock.observe(frame.header.stamp_ns, received_ns);
+        camera.frame = Some(frame);
+        camera.frame_fresh = true;
+        Ok(())
+    }
+
+    pub fn on_markers(
+        &mut self,
+        bytes: &[u8],
+        received_ns: i64,
+    ) -> Result<(), sightline_schemas::WireError> {
+        let detections = MarkerDetections::decode(bytes)
+            .inspect_err(|_| self.counters.malformed_markers += 1)?;
+        let camera = self
+            .cameras
+            .entry(detections.camera_id.clone())
+            .or_default();
+        camera
+            .clock
+            .observe(detections.header.stamp_ns, received_ns);
+        camera.detection = Some(detections);
+        camera.detection_fresh = true;
+        Ok(())
+    }
+
+    pub fn on_camera_info(&mut self, bytes: &[u8]) -> Result<String, sightline_schemas::WireError> {
+        let info = CameraInfo::decode(bytes).inspect_err(|_| self.counters.malformed_info += 1)?;
+        let camera = self.cameras.entry(info.camera_id.clone()).or_default();
+        camera.mount = Some(mount_of(&info));
+        Ok(info.camera_id)
+    }
+
+    /// Records a joint state, reordered to the model's joints. A state that does not name
+    /// exactly the model's joints is counted and dropped.
+    pub fn on_joint_state(&mut self, bytes: &[u8], received_ns: i64) -> Result<(), String> {
+        let state = JointState::decode(bytes).map_err(|e| {
+            self.counters.malformed_state += 1;
+            e.to_string()
+        })?;
+        let mut positions = Vec::with_capacity(self.joint_names.len());
+        for name in &self.joint_names {
+            match state.joint_names.iter().position(|n| n == name) {
+                Some(i) => positions.push(state.positions[i]),
+                None => {
+                    self.counters.state_joint_mismatch += 1;
+                    return Err(format!(
+                        "joint state from `{}` has no joint `{name}`",
+                        state.robot_id
+                    ));
+                }
+            }
+        }
+        if state.joint_names.len() != self.joint_names.len() {
+            self.counters.state_joint_mismatch += 1;
+            return Err(format!(
+                "joint state from `{}` has {} joints, the model {}",
+                state.robot_id,
+                state.joint_names.len(),
+                self.joint_names.len()
+            ));
+        }
+        let arm = ArmState {
+            stamp_ns: state.header.stamp_ns,
+            received_ns,
+            positions,
+        };
+        self.new_states.push(arm.clone());
+        self.latest_state = Some(arm);
+        Ok(())
+    }
+
+    /// Cameras that have sent frames but whose mount is still unknown.
+    pub fn cameras_without_mount(&self) -> Vec<String> {
+        self.cameras
+            .iter()
+            .filter(|(_, c)| c.mount.is_none())
+            .map(|(id, _)| id.clone())
+            .collect()
+    }
+
+    /// A stamp from `camera`, moved back onto our clock if the camera runs ahead by more
+    /// than `max_ahead_ns`. Returns the corrected stamp and whether it was corrected.
+    pub fn corrected_stamp(
+        &self,
+        camera_id: &str,
+        stamp_ns: i64,
+        max_ahead_ns: i64,
+    ) -> (i64, bool) {
+        let ahead = self
+            .cameras
+            .get(camera_id)
+            .map_or(0, |c| c.clock.ahead_ns());
+        if ahead > max_ahead_ns {
+            (stamp_ns - ahead, true)
+        } else {
+            (stamp_ns, false)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use sightline_schemas::golden;
+
+    use super::*;
+
+    fn names() -> Vec<String> {
+        (1..=7).map(|i| format!("iiwa_joint_{i}")).collect()
+    }
+
+    #[test]
+    fn a_camera_clock_ahead_is_estimated_and_corrected() {
+        let mut inputs = Inputs::new(names());
+        let mut frame = golden::depth_frame();
+        // The camera's clock runs 200 ms ahead; latency is 1–3 ms.
+        for (i, latency_ms) in [3, 1, 2, 2, 1].iter().enumerate() {
+            let ours = 1_000_000_000 * (i as i64 + 1);
+            frame.header.stamp_ns = ours + 200_000_000;
+            inputs
+                .on_depth(&frame.encode(), ours + latency_ms * 1_000_000)
+                .unwrap();
+        }
+        let (stamp, corrected) = inputs.corrected_stamp("wrist", 5_200_000_000, 20_000_000);
+        assert!(corrected);
+        assert_eq!(stamp, 5_200_000_000 - 199_000_000);
+    }
+
+    #[test]
+    fn a_camera_clock_in_step_is_left_alone() {
+        let mut inputs = Inputs::new(names());
+        let mut frame = golden::depth_frame();
+        frame.header.stamp_ns = 1_000_000_000;
+        inputs.on_depth(&frame.encode(), 1_004_000_000).unwrap();
+        assert_eq!(inputs.corrected_stamp("wrist", 7, 20_000_000), (7, false));
+    }
+
+    #[test]
+    fn joint_states_are_reordered_and_mismatches_counted() {
+        let mut inputs = Inputs::new(names());
+        let mut state = golden::joint_state();
+        state.joint_names.reverse();
+        state.positions.reverse();
+        inputs.on_joint_state(&state.encode(), 5).unwrap();
+        assert_eq!(
+            inputs.latest_state.as_ref().unwrap().positions,
+            golden::joint_state().positions
+        );
+        state.joint_names[0] = "elbow".into();
+        assert!(inputs.on_joint_state(&state.encode(), 6).is_err());
+        assert_eq!(inputs.counters.state_joint_mismatch, 1);
+        assert!(inputs.on_joint_state(b"garbage", 7).is_err());
+        assert_eq!(inputs.counters.malformed_state, 1);
+    }
+
+    #[test]
+    fn malformed_buffers_are_counted() {
+        let mut inputs = Inputs::new(names());
+        assert!(inputs.on_depth(&[0u8; 3], 0).is_err());
+        assert!(
+            inputs
+                .on_markers(&golden::joint_state().encode(), 0)
+                .is_err()
+        );
+        assert_eq!(inputs.counters.malformed_depth, 1);
+        assert_eq!(inputs.counters.malformed_markers, 1);
+        assert!(inputs.cameras.is_empty());
+    }
+}

@@ -1,0 +1,737 @@
+//! The planner service: Zenoh in, [`Planner::step`] at a fixed rate, Zenoh out.
+//!
+//! Zenoh callbacks decode and store what arrives ([`Inputs`]); the control loop runs on
+//! its own thread, takes the newest data each period, steps the planner, and publishes a
+//! `JointCommand` (real-time priority, express, dropped on congestion) and a
+//! `PlannerStatus`.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use sightline_perception::{DepthCodec as MapCodec, PinholeIntrinsics, RangeLimits};
+use sightline_planner::{
+    CameraMount, Command, DepthInput, Planner, ReachabilityScore, StepIkOutcome, StepInput,
+    StepOutput, TargetSighting, UConfiguration,
+};
+use sightline_robot::{LoadOptions, RobotModel, iiwa14};
+use sightline_schemas::keys::Role;
+use sightline_schemas::{
+    DepthCodec, DepthFrame, Header, IkOutcome, JointCommand, Keys, ObjectiveTerms, PlannerStatus,
+    StageTimings, WireMessage,
+};
+use sightline_transport::zenoh::Wait;
+use sightline_transport::zenoh::qos::Priority;
+use sightline_transport::{
+    DefaultEndpoints, ZenohArgs, command_publisher, now_ns, stream_publisher,
+};
+use tracing::{info, warn};
+
+use crate::inputs::Inputs;
+use crate::settings::{Settings, SettingsError, Trigger};
+
+/// The `planner-service` command line.
+#[derive(Debug, clap::Parser)]
+#[command(name = "planner-service", version, about = "Sightline planner service")]
+pub struct Args {
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// Sightline settings (TOML) over the defaults in planner-service/config/default.toml.
+    #[arg(short = 's', long)]
+    pub settings: Option<PathBuf>,
+    /// Deployment prefix of every key expression.
+    #[arg(long, default_value = Keys::DEFAULT_PREFIX)]
+    pub prefix: String,
+    /// Override the settings' planner id.
+    #[arg(long)]
+    pub planner_id: Option<String>,
+    /// Override the settings' configuration of U: track_occl, track_occl_col,
+    /// track_occl_reach or all.
+    #[arg(long)]
+    pub u: Option<String>,
+    /// Exit after this many seconds (for tests and the demo).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+}
+
+/// Why the service stopped with an error; the binary maps these to exit statuses.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// Bad settings, flags or robot description: exit 2.
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    #[error("{0:#}")]
+    Input(anyhow::Error),
+    /// The service failed while running: exit 1.
+    #[error("{0:#}")]
+    Runtime(anyhow::Error),
+}
+
+impl ServiceError {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Settings(_) | Self::Input(_) => 2,
+            Self::Runtime(_) => 1,
+        }
+    }
+}
+
+fn zenoh_error(e: Box<dyn std::error::Error + Send + Sync>) -> anyhow::Error {
+    anyhow::anyhow!("zenoh: {e}")
+}
+
+fn input_error(e: impl Into<anyhow::Error>) -> ServiceError {
+    ServiceError::Input(e.into())
+}
+
+fn runtime_error(e: impl Into<anyhow::Error>) -> ServiceError {
+    ServiceError::Runtime(e.into())
+}
+
+/// Settings with the command line's overrides applied.
+pub fn settings_from(args: &Args) -> Result<Settings, ServiceError> {
+    let mut overlay = String::new();
+    if let Some(id) = &args.planner_id {
+        overlay.push_str(&format!("planner_id = {id:?}\n"));
+    }
+    if let Some(u) = &args.u {
+        overlay.push_str(&format!("u = {u:?}\n"));
+    }
+    let base = match &args.settings {
+        Some(path) => std::fs::read_to_string(path).map_err(|e| SettingsError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?,
+        None => String::new(),
+    };
+    let name = args
+        .settings
+        .as_ref()
+        .map_or("the command line".to_owned(), |p| p.display().to_string());
+    // The file first, then the flags over it: merge by parsing both as one overlay.
+    let mut table: toml::Table =
+        base.parse()
+            .map_err(|e: toml::de::Error| SettingsError::Parse {
+                source_name: name.clone(),
+                reason: e.to_string(),
+            })?;
+    let flags: toml::Table =
+        overlay
+            .parse()
+            .map_err(|e: toml::de::Error| SettingsError::Parse {
+                source_name: "the command line".into(),
+                reason: e.to_string(),
+            })?;
+    table.extend(flags);
+    Ok(Settings::from_overlay(&table.to_string(), &name)?)
+}
+
+/// The robot model the settings describe, placed in the world.
+pub fn robot_model(settings: &Settings) -> Result<RobotModel, ServiceError> {
+    let robot = &settings.robot;
+    let mut model = if robot.urdf.is_empty() {
+        let mut model = iiwa14::model().map_err(input_error)?;
+        if robot.base_link != iiwa14::BASE_LINK || robot.tip_link != iiwa14::CAMERA_OPTICAL_FRAME {
+            let options = LoadOptions {
+                config: iiwa14::config().map_err(input_error)?,
+                ..LoadOptions::chain(&robot.base_link, &robot.tip_link)
+            };
+            model = RobotModel::from_urdf_str(
+                iiwa14::URDF,
+                "robots/iiwa14/iiwa14.urdf",
+                None,
+                &options,
+            )
+            .map_err(input_error)?;
+        }
+        model
+    } else {
+        let options = LoadOptions {
+            package_paths: robot.package_paths.clone(),
+            ..LoadOptions::chain(&robot.base_link, &robot.tip_link)
+        };
+        RobotModel::load(std::path::Path::new(&robot.urdf), &options)
+            .with_context(|| format!("robot.urdf {}", robot.urdf))
+            .map_err(input_error)?
+    };
+    model.set_world_from_base(robot.world_from_base());
+    Ok(model)
+}
+
+/// The reachability score F_reach reads, when the configuration of U uses it.
+pub fn reachability(
+    settings: &Settings,
+    _model: &RobotModel,
+) -> Result<Option<Box<dyn ReachabilityScore + Send>>, ServiceError> {
+    if !matches!(
+        settings.u,
+        UConfiguration::TrackOcclReach | UConfiguration::All
+    ) {
+        return Ok(None);
+    }
+    Err(input_error(anyhow::anyhow!(
+        "u = {:?} needs a reachability map, and this build cannot load one yet (reachability.map = {:?})",
+        settings.u,
+        settings.reachability.map
+    )))
+}
+
+fn wire_codec(codec: DepthCodec) -> MapCodec {
+    match codec {
+        DepthCodec::Raw => MapCodec::Raw,
+        DepthCodec::Rvl => MapCodec::Rvl,
+        DepthCodec::Zstd => MapCodec::Zstd,
+        DepthCodec::RvlZstd => MapCodec::RvlZstd,
+    }
+}
+
+fn depth_input<'a>(stamp_ns: i64, frame: &'a DepthFrame, mount: &'a CameraMount) -> DepthInput<'a> {
+    DepthInput {
+        camera_id: &frame.camera_id,
+        stamp_ns,
+        intrinsics: PinholeIntrinsics {
+            width: frame.intrinsics.width,
+            height: frame.intrinsics.height,
+            fx: frame.intrinsics.fx,
+            fy: frame.intrinsics.fy,
+            cx: frame.intrinsics.cx,
+            cy: frame.intrinsics.cy,
+        },
+        depth_scale_m: frame.depth_scale_m,
+        range: RangeLimits {
+            min_m: f64::from(frame.min_range_m),
+            max_m: f64::from(frame.max_range_m),
+        },
+        codec: wire_codec(frame.codec),
+        payload: &frame.payload,
+        mount,
+    }
+}
+
+fn wire_ik(outcome: StepIkOutcome) -> IkOutcome {
+    use sightline_ik::IkOutcome as Ik;
+    match outcome {
+        StepIkOutcome::NotRun => IkOutcome::NotRun,
+        StepIkOutcome::Ran(Ik::Ok) => IkOutcome::Ok,
+        StepIkOutcome::Ran(Ik::Unreachable) => IkOutcome::Unreachable,
+        StepIkOutcome::Ran(Ik::Collision(_)) => IkOutcome::Collision,
+        StepIkOutcome::Ran(Ik::JointLimit { .. }) => IkOutcome::JointLimit,
+        StepIkOutcome::Ran(Ik::DidNotConverge) => IkOutcome::DidNotConverge,
+    }
+}
+
+fn status_of(
+    planner_id: &str,
+    seq: u64,
+    now: i64,
+    out: &StepOutput,
+    newest_frame_age_ms: f32,
+) -> PlannerStatus {
+    let t = &out.timings;
+    let terms = out
+        .terms
+        .map_or_else(ObjectiveTerms::default, |v| ObjectiveTerms {
+            f_track: v.track,
+            f_occl: v.occlusion,
+            f_col: v.collision,
+            f_reach: v.reach,
+            total: v.total,
+            target_distance_m: v.distance_to_target_m,
+            target_angle_rad: v.view_angle_rad,
+            occlusion_distance_m: v.occlusion_distance_m.unwrap_or(0.0),
+            collision_distance_m: v.collision_distance_m.unwrap_or(0.0),
+            reachability: v.reach_score.unwrap_or(0.0),
+        });
+    PlannerStatus {
+        header: Header::new(now, seq, "world"),
+        planner_id: planner_id.to_owned(),
+        step: out.step,
+        timings: StageTimings {
+            decode_us: t.decode_us as f32,
+            fusion_us: t.fusion_us as f32,
+            sdf_us: t.sdf_us as f32,
+            optimize_us: t.optimize_us as f32,
+            ik_us: t.ik_us as f32,
+            total_us: t.total_us as f32,
+        },
+        terms,
+        ik_outcome: wire_ik(out.ik),
+        target_seen: out.target_seen,
+        nearest_obstacle_m: out.nearest_obstacle_m,
+        frames_fused: u32::try_from(out.frames_fused).unwrap_or(u32::MAX),
+        newest_frame_age_ms,
+    }
+}
+
+/// A warning at most once per `every` for each kind.
+struct RateLimited {
+    last: std::collections::HashMap<&'static str, Instant>,
+    every: Duration,
+}
+
+impl RateLimited {
+    fn new(every: Duration) -> Self {
+        Self {
+            last: Default::default(),
+            every,
+        }
+    }
+
+    fn ready(&mut self, kind: &'static str) -> bool {
+        let now = Instant::now();
+        match self.last.get(kind) {
+            Some(t) if now.duration_since(*t) < self.every => false,
+            _ => {
+                self.last.insert(kind, now);
+                true
+            }
+        }
+    }
+}
+
+/// Runs the service until SIGINT/SIGTERM or `--duration-s`.
+pub fn run(args: Args) -> Result<(), ServiceError> {
+    let settings = settings_from(&args)?;
+    let keys = Keys::new(&args.prefix).map_err(input_error)?;
+    let model = robot_model(&settings)?;
+    let reach = reachability(&settings, &model)?;
+    let joint_names = model.dof_names();
+    let base_link = model.base_link().to_owned();
+    let mut planner = Planner::new(model, settings.planner.clone(), reach).map_err(input_error)?;
+
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(runtime_error)?;
+    let session = runtime
+        .block_on(args.zenoh.open(&DefaultEndpoints::hub()))
+        .map_err(input_error)?;
+
+    let inputs = Arc::new(Mutex::new(Inputs::new(joint_names.clone())));
+    let new_frame = Arc::new(Condvar::new());
+    let stop = Arc::new(AtomicBool::new(false));
+
+    let (_depth_sub, _markers_sub, _state_sub, _token, commands, status) = runtime
+        .block_on(async {
+            let depth = {
+                let inputs = inputs.clone();
+                let new_frame = new_frame.clone();
+                session
+                    .declare_subscriber(keys.all_camera_depth())
+                    .callback(move |sample| {
+                        let received = now_ns();
+                        let bytes = sample.payload().to_bytes();
+                        let Ok(mut guard) = inputs.lock() else { return };
+                        if let Err(e) = guard.on_depth(&bytes, received) {
+                            tracing::debug!("dropped a depth frame on {}: {e}", sample.key_expr());
+                        }
+                        drop(guard);
+                        new_frame.notify_all();
+                    })
+                    .await
+                    .map_err(zenoh_error)?
+            };
+            let markers = {
+                let inputs = inputs.clone();
+                session
+                    .declare_subscriber(keys.all_camera_markers())
+                    .callback(move |sample| {
+                        let received = now_ns();
+                        let bytes = sample.payload().to_bytes();
+                        if let Ok(mut guard) = inputs.lock()
+                            && let Err(e) = guard.on_markers(&bytes, received)
+                        {
+                            tracing::debug!(
+                                "dropped marker detections on {}: {e}",
+                                sample.key_expr()
+                            );
+                        }
+                    })
+                    .await
+                    .map_err(zenoh_error)?
+            };
+            let state = {
+                let inputs = inputs.clone();
+                session
+                    .declare_subscriber(keys.robot_state(&settings.robot_id)?)
+                    .callback(move |sample| {
+                        let received = now_ns();
+                        let bytes = sample.payload().to_bytes();
+                        if let Ok(mut guard) = inputs.lock()
+                            && let Err(e) = guard.on_joint_state(&bytes, received)
+                        {
+                            tracing::debug!("dropped a joint state: {e}");
+                        }
+                    })
+                    .await
+                    .map_err(zenoh_error)?
+            };
+            let token = session
+                .liveliness()
+                .declare_token(keys.alive(Role::Planner, &settings.planner_id)?)
+                .await
+                .map_err(zenoh_error)?;
+            let commands =
+                command_publisher(&session, keys.robot_command(&settings.robot_id)?).await?;
+            let status = stream_publisher(
+                &session,
+                keys.planner_status(&settings.planner_id)?,
+                Priority::Data,
+            )
+            .await?;
+            anyhow::Ok((depth, markers, state, token, commands, status))
+        })
+        .map_err(runtime_error)?;
+
+    // Stop on SIGINT or SIGTERM.
+    {
+        let stop = stop.clone();
+        runtime.spawn(async move {
+            let mut terminate =
+                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        warn!("cannot watch SIGTERM: {e}");
+                        return;
+                    }
+                };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {},
+                _ = terminate.recv() => {},
+            }
+            stop.store(true, Ordering::SeqCst);
+        });
+    }
+
+    // Ask every camera that sends frames for its CameraInfo until it answers.
+    {
+        let inputs = inputs.clone();
+        let session = session.clone();
+        let keys = keys.clone();
+        let stop = stop.clone();
+        runtime.spawn(async move {
+            while !stop.load(Ordering::SeqCst) {
+                let missing = inputs
+                    .lock()
+                    .map(|g| g.cameras_without_mount())
+                    .unwrap_or_default();
+                for camera in missing {
+                    let Ok(key) = keys.camera_info(&camera) else {
+                        continue;
+                    };
+                    let Ok(replies) = session.get(key).timeout(Duration::from_millis(500)).await
+                    else {
+                        continue;
+                    };
+                    while let Ok(reply) = replies.recv_async().await {
+                        if let Ok(sample) = reply.result() {
+                            let bytes = sample.payload().to_bytes();
+                            match inputs.lock().map(|mut g| g.on_camera_info(&bytes)) {
+                                Ok(Ok(id)) => {
+                                    info!("camera `{id}`: mount known, fusing its frames")
+                                }
+                                Ok(Err(e)) => warn!("camera `{camera}` sent bad CameraInfo: {e}"),
+                                Err(_) => return,
+                            }
+                        }
+                    }
+                }
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+        });
+    }
+
+    info!(
+        "planner `{}` for robot `{}` under `{}`: u = {}, {} Hz, trigger {:?}",
+        settings.planner_id,
+        settings.robot_id,
+        keys.prefix(),
+        settings.u.label(),
+        settings.rate_hz,
+        settings.trigger
+    );
+
+    let period = Duration::from_secs_f64(1.0 / settings.rate_hz);
+    let deadline = args
+        .duration_s
+        .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+    let max_frame_age_ns = (settings.max_frame_age_ms * 1e6) as i64;
+    let max_state_age_ns = (settings.max_joint_state_age_ms * 1e6) as i64;
+    let max_ahead_ns = (settings.max_clock_ahead_ms * 1e6) as i64;
+    let validity_ns = (settings.command_validity_ms * 1e6) as i64;
+    let mut warn = RateLimited::new(Duration::from_secs(2));
+    let mut seq: u64 = 0;
+    let mut next_tick = Instant::now();
+    let mut last_step = Instant::now() - period;
+    let mut summary = Summary::default();
+    let mut last_summary = Instant::now();
+
+    while !stop.load(Ordering::SeqCst) && deadline.is_none_or(|d| Instant::now() < d) {
+        // Wait for the next step.
+        match settings.trigger {
+            Trigger::Clock => {
+                let now = Instant::now();
+                if next_tick > now {
+                    std::thread::sleep(next_tick - now);
+                }
+                next_tick += period;
+                if next_tick < Instant::now() {
+                    next_tick = Instant::now() + period;
+                }
+            }
+            Trigger::Frame => {
+                let earliest = last_step + period / 2;
+                let latest = last_step + period;
+                let guard = inputs
+                    .lock()
+                    .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+                let wait = latest.saturating_duration_since(Instant::now());
+                let guard = new_frame
+                    .wait_timeout_while(guard, wait, |g| !g.cameras.values().any(|c| c.frame_fresh))
+                    .map(|(g, _)| g)
+                    .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+                drop(guard);
+                let now = Instant::now();
+                if now < earliest {
+                    std::thread::sleep(earliest - now);
+                }
+            }
+        }
+        last_step = Instant::now();
+        let now = now_ns();
+
+        // Take what arrived.
+        let taken = {
+            let mut g = inputs
+                .lock()
+                .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+            let states = std::mem::take(&mut g.new_states);
+            let latest = g.latest_state.clone();
+            let mut frames = Vec::new();
+            let mut sighting = None;
+            let mut without_info = Vec::new();
+            let ids: Vec<String> = g.cameras.keys().cloned().collect();
+            for id in ids {
+                let (stamp, corrected) = {
+                    let camera = &g.cameras[&id];
+                    match &camera.frame {
+                        Some(f) if camera.frame_fresh => {
+                            let (s, c) = g.corrected_stamp(&id, f.header.stamp_ns, max_ahead_ns);
+                            (Some(s), c)
+                        }
+                        _ => (None, false),
+                    }
+                };
+                let detection_stamp = {
+                    let camera = &g.cameras[&id];
+                    match &camera.detection {
+                        Some(d) if camera.detection_fresh && d.camera_from_target.is_some() => {
+                            Some(g.corrected_stamp(&id, d.header.stamp_ns, max_ahead_ns).0)
+                        }
+                        _ => None,
+                    }
+                };
+                if corrected {
+                    g.counters.clock_corrected_frames += 1;
+                }
+                let camera = g
+                    .cameras
+                    .get_mut(&id)
+                    .ok_or_else(|| runtime_error(anyhow::anyhow!("camera vanished")))?;
+                let Some(mount) = camera.mount.clone() else {
+                    if camera.frame_fresh {
+                        without_info.push(id.clone());
+                        camera.frame_fresh = false;
+                    }
+                    continue;
+                };
+                if let (Some(stamp), Some(frame)) = (stamp, camera.frame.clone()) {
+                    camera.frame_fresh = false;
+                    frames.push((stamp, corrected, frame, mount.clone()));
+                }
+                if let (Some(stamp), Some(d)) = (detection_stamp, &camera.detection) {
+                    camera.detection_fresh = false;
+                    let newer = sighting.as_ref().is_none_or(|(s, _, _)| stamp > *s);
+                    if let (true, Some(pose)) = (newer, d.camera_from_target) {
+                        sighting = Some((stamp, pose, mount));
+                    }
+                }
+            }
+            g.counters.frames_without_info += without_info.len() as u64;
+            (states, latest, frames, sighting, without_info)
+        };
+        let (states, latest, frames, sighting, without_info) = taken;
+        for camera in &without_info {
+            if warn.ready("no camera info") {
+                warn!(
+                    "camera `{camera}` sends frames but has not answered its CameraInfo query yet: frames not fused"
+                );
+            }
+        }
+        // Joint states are placed on our clock by their arrival (the bridge publishes
+        // at 250 Hz over a millisecond-latency link, so this costs well under a step).
+        for state in &states {
+            planner.record_joint_state(state.received_ns, &state.positions);
+        }
+        let Some(latest) = latest else {
+            if warn.ready("no joint state") {
+                warn!(
+                    "no joint state from robot `{}` yet: not planning",
+                    settings.robot_id
+                );
+            }
+            continue;
+        };
+        if now - latest.received_ns > max_state_age_ns {
+            if warn.ready("stale joint state") {
+                warn!(
+                    "newest joint state is {} ms old: not commanding (the bridge's watchdog stops the arm)",
+                    (now - latest.received_ns) / 1_000_000
+                );
+            }
+            continue;
+        }
+
+        let mut newest_frame_stamp = 0i64;
+        let mut usable = Vec::with_capacity(frames.len());
+        for (stamp, corrected, frame, mount) in &frames {
+            let age = now - stamp;
+            if age > max_frame_age_ns {
+                if let Ok(mut g) = inputs.lock() {
+                    g.counters.stale_frames += 1;
+                }
+                if warn.ready("stale frame") {
+                    warn!(
+                        "camera `{}`: frame is {} ms old (limit {} ms); not fused. A clock behind ours or a slow link.",
+                        frame.camera_id,
+                        age / 1_000_000,
+                        settings.max_frame_age_ms
+                    );
+                }
+                continue;
+            }
+            if *corrected && warn.ready("clock ahead") {
+                warn!(
+                    "camera `{}`: its clock runs ahead of ours; stamps moved back by the estimated offset",
+                    frame.camera_id
+                );
+            }
+            newest_frame_stamp = newest_frame_stamp.max(*stamp);
+            usable.push(depth_input(*stamp, frame, mount));
+        }
+        let target = sighting
+            .as_ref()
+            .map(|(stamp, pose, mount)| TargetSighting {
+                stamp_ns: *stamp,
+                camera_from_target: *pose,
+                mount,
+            });
+        let out = match planner.step(&StepInput {
+            stamp_ns: latest.received_ns,
+            joint_positions: &latest.positions,
+            frames: &usable,
+            target,
+        }) {
+            Ok(out) => out,
+            Err(e) => {
+                if warn.ready("step failed") {
+                    warn!("planner step failed: {e}");
+                }
+                continue;
+            }
+        };
+        for (camera, why) in &out.rejected_frames {
+            if warn.ready("rejected frame") {
+                warn!("camera `{camera}`: frame not fused: {why:?}");
+            }
+        }
+        summary.add(&out);
+
+        if let Command::Move {
+            positions,
+            velocities,
+        } = &out.command
+        {
+            let command = JointCommand {
+                header: Header::new(now, seq, base_link.as_str()),
+                planner_id: settings.planner_id.clone(),
+                joint_names: joint_names.clone(),
+                positions: positions.clone(),
+                velocities: velocities.clone(),
+                valid_until_ns: now + validity_ns,
+                step: out.step,
+                newest_frame_stamp_ns: newest_frame_stamp,
+            };
+            if let Err(e) = commands.put(command.encode()).wait() {
+                warn!("publishing a command failed: {e}");
+            }
+        }
+        let age_ms = if newest_frame_stamp > 0 {
+            ((now - newest_frame_stamp) as f32 / 1e6).max(0.0)
+        } else {
+            0.0
+        };
+        let status_msg = status_of(&settings.planner_id, seq, now, &out, age_ms);
+        if let Err(e) = status.put(status_msg.encode()).wait() {
+            warn!("publishing the status failed: {e}");
+        }
+        seq += 1;
+
+        if last_summary.elapsed() >= Duration::from_secs(5) {
+            let counters = inputs.lock().map(|g| g.counters).unwrap_or_default();
+            info!("{summary}; dropped inputs: {counters:?}");
+            summary = Summary::default();
+            last_summary = Instant::now();
+        }
+    }
+    info!("planner `{}` stopping", settings.planner_id);
+    drop(commands);
+    drop(status);
+    runtime
+        .block_on(async { session.close().await })
+        .map_err(|e| runtime_error(anyhow::anyhow!("{e}")))?;
+    Ok(())
+}
+
+/// Counts over a few seconds of steps, for the log.
+#[derive(Debug, Default)]
+struct Summary {
+    steps: u64,
+    moves: u64,
+    ik_failures: u64,
+    seen: u64,
+    frames: u64,
+    total_us: Vec<f64>,
+}
+
+impl Summary {
+    fn add(&mut self, out: &StepOutput) {
+        self.steps += 1;
+        self.moves += u64::from(matches!(out.command, Command::Move { .. }));
+        self.ik_failures += u64::from(matches!(out.ik, StepIkOutcome::Ran(o) if !o.is_ok()));
+        self.seen += u64::from(out.target_seen);
+        self.frames += out.frames_fused as u64;
+        self.total_us.push(out.timings.total_us);
+    }
+}
+
+impl std::fmt::Display for Summary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut t = self.total_us.clone();
+        t.sort_by(f64::total_cmp);
+        let median = t.get(t.len() / 2).copied().unwrap_or(0.0);
+        write!(
+            f,
+            "{} steps: {} moves, {} IK failures, target seen {}, {} frames fused, step median {:.1} ms",
+            self.steps,
+            self.moves,
+            self.ik_failures,
+            self.seen,
+            self.frames,
+            median / 1000.0
+        )
+    }
+}

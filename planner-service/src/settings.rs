@@ -1,0 +1,230 @@
+//! The planner service's settings: `config/default.toml` compiled in, overlaid by the file
+//! given with `--settings`. Unknown keys are errors that name the key.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use serde::Deserialize;
+use sightline_planner::{PlannerConfig, UConfiguration};
+
+/// The documented defaults.
+pub const DEFAULT_SETTINGS: &str = include_str!("../config/default.toml");
+
+/// When the control step runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Trigger {
+    /// At a fixed rate.
+    Clock,
+    /// On a new depth frame, at most at the rate, at least every period.
+    Frame,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSettings {
+    pub urdf: String,
+    pub base_link: String,
+    pub tip_link: String,
+    pub world_from_base_xyz_m: [f64; 3],
+    pub world_from_base_rpy_rad: [f64; 3],
+    pub package_paths: Vec<PathBuf>,
+}
+
+impl RobotSettings {
+    pub fn world_from_base(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.world_from_base_xyz_m;
+        let [r, p, w] = self.world_from_base_rpy_rad;
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(r, p, w),
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReachabilitySettings {
+    pub map: String,
+}
+
+/// Everything the planner service reads.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Settings {
+    pub planner_id: String,
+    pub robot_id: String,
+    pub rate_hz: f64,
+    pub trigger: Trigger,
+    pub max_frame_age_ms: f64,
+    pub max_joint_state_age_ms: f64,
+    pub command_validity_ms: f64,
+    pub max_clock_ahead_ms: f64,
+    pub u: UConfiguration,
+    pub robot: RobotSettings,
+    pub reachability: ReachabilitySettings,
+    pub planner: PlannerConfig,
+}
+
+/// Why settings could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingsError {
+    #[error("settings file {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("settings {source_name}: {reason}")]
+    Parse { source_name: String, reason: String },
+    #[error("settings: `{key}` {reason}")]
+    Invalid { key: &'static str, reason: String },
+}
+
+/// Merges `overlay` into `base`, table by table (an overlay value replaces the base's).
+fn merge(base: &mut toml::Table, overlay: toml::Table) {
+    for (key, value) in overlay {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+fn parse_table(text: &str, source_name: &str) -> Result<toml::Table, SettingsError> {
+    text.parse::<toml::Table>()
+        .map_err(|e| SettingsError::Parse {
+            source_name: source_name.into(),
+            reason: e.to_string(),
+        })
+}
+
+impl Settings {
+    /// The defaults, overlaid by `text` (a TOML document named `source_name` in errors).
+    pub fn from_overlay(text: &str, source_name: &str) -> Result<Self, SettingsError> {
+        let mut table = parse_table(DEFAULT_SETTINGS, "config/default.toml")?;
+        merge(&mut table, parse_table(text, source_name)?);
+        let settings: Settings =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| SettingsError::Parse {
+                    source_name: source_name.into(),
+                    reason: e.to_string(),
+                })?;
+        settings.validated()
+    }
+
+    /// The defaults alone.
+    pub fn defaults() -> Result<Self, SettingsError> {
+        Self::from_overlay("", "config/default.toml")
+    }
+
+    /// The defaults, overlaid by the file at `path` if one is given.
+    pub fn load(path: Option<&Path>) -> Result<Self, SettingsError> {
+        match path {
+            None => Self::defaults(),
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|e| SettingsError::Read {
+                    path: path.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                Self::from_overlay(&text, &path.display().to_string())
+            }
+        }
+    }
+
+    fn validated(mut self) -> Result<Self, SettingsError> {
+        let positive = |key: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(SettingsError::Invalid {
+                    key,
+                    reason: format!("must be a positive number, not {value}"),
+                })
+            }
+        };
+        positive("rate_hz", self.rate_hz)?;
+        positive("max_frame_age_ms", self.max_frame_age_ms)?;
+        positive("max_joint_state_age_ms", self.max_joint_state_age_ms)?;
+        positive("command_validity_ms", self.command_validity_ms)?;
+        positive("max_clock_ahead_ms", self.max_clock_ahead_ms)?;
+        for (key, id) in [
+            ("planner_id", &self.planner_id),
+            ("robot_id", &self.robot_id),
+        ] {
+            sightline_schemas::keys::check_id(id)
+                .map_err(|reason| SettingsError::Invalid { key, reason })?;
+        }
+        for (key, v) in [
+            (
+                "robot.world_from_base_xyz_m",
+                self.robot.world_from_base_xyz_m,
+            ),
+            (
+                "robot.world_from_base_rpy_rad",
+                self.robot.world_from_base_rpy_rad,
+            ),
+        ] {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(SettingsError::Invalid {
+                    key,
+                    reason: "must be finite".into(),
+                });
+            }
+        }
+        // The step is the control period, and the terms follow `u`.
+        self.planner.step_s = 1.0 / self.rate_hz;
+        self.planner.optimizer.set_configuration(self.u);
+        Ok(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_load_and_are_the_papers() {
+        let settings = Settings::defaults().unwrap();
+        assert_eq!(settings.rate_hz, 20.0);
+        assert!((settings.planner.step_s - 0.05).abs() < 1e-12);
+        assert_eq!(settings.u, UConfiguration::All);
+        assert!(settings.planner.optimizer.collision.enabled);
+        assert!(settings.planner.optimizer.reach.enabled);
+        assert_eq!(settings.planner.target_hold_s, Some(2.0));
+    }
+
+    #[test]
+    fn an_overlay_replaces_only_what_it_names() {
+        let settings = Settings::from_overlay(
+            "rate_hz = 10.0\nu = \"track_occl\"\n[planner.optimizer.track]\ndesired_distance_m = 0.8\n",
+            "test",
+        )
+        .unwrap();
+        assert!((settings.planner.step_s - 0.1).abs() < 1e-12);
+        assert!(!settings.planner.optimizer.collision.enabled);
+        assert!((settings.planner.optimizer.track.desired_distance_m - 0.8).abs() < 1e-12);
+        assert_eq!(settings.robot.base_link, "iiwa_link_0");
+    }
+
+    #[test]
+    fn unknown_keys_are_errors_that_name_them() {
+        let error = Settings::from_overlay("rate_hx = 10.0\n", "mine.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("rate_hx") && error.contains("mine.toml"),
+            "{error}"
+        );
+        let error = Settings::from_overlay("[planner.map]\nresolutoin_m = 0.02\n", "mine.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("resolutoin_m"), "{error}");
+    }
+
+    #[test]
+    fn bad_values_are_errors() {
+        assert!(Settings::from_overlay("rate_hz = -1.0\n", "t").is_err());
+        assert!(Settings::from_overlay("robot_id = \"a/b\"\n", "t").is_err());
+        assert!(Settings::from_overlay("u = \"everything\"\n", "t").is_err());
+    }
+}
