@@ -13,27 +13,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use nalgebra::{Isometry3, Point3, Translation3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use sightline_reach::check::random_rotation;
-use sightline_reach::test_support::synthetic_map;
+use nalgebra::{Isometry3, Point3};
+use sightline_reach::test_support::{poses_in_reach, synthetic_map};
 use sightline_reach::{PlacedMap, ReachMode, ReachQueryConfig};
 use sightline_robot::iiwa14;
-
-fn poses(n: usize) -> Vec<Isometry3<f64>> {
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    (0..n)
-        .map(|_| {
-            let p = Point3::new(
-                rng.random_range(-0.9..0.9),
-                rng.random_range(-0.9..0.9),
-                rng.random_range(-0.4..1.2),
-            );
-            Isometry3::from_parts(Translation3::from(p.coords), random_rotation(&mut rng))
-        })
-        .collect()
-}
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -56,7 +39,7 @@ fn main() {
             kernel_radius_rad: None,
         },
     );
-    let in_base = poses(1024);
+    let in_base = poses_in_reach(1024, 5);
     let in_world: Vec<Isometry3<f64>> = in_base.iter().map(|p| world_from_base * p).collect();
 
     type Query<'a> = Box<dyn Fn(usize) -> f64 + 'a>;

@@ -11,11 +11,8 @@
 use std::hint::black_box;
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use sightline_reach::check::random_rotation;
-use sightline_reach::test_support::synthetic_map;
+use nalgebra::{Isometry3, Point3};
+use sightline_reach::test_support::{poses_in_reach, synthetic_map};
 use sightline_reach::{PlacedMap, ReachMode, ReachQueryConfig};
 use sightline_robot::iiwa14;
 
@@ -43,17 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             kernel_radius_rad: None,
         },
     );
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let poses: Vec<Isometry3<f64>> = (0..1024)
-        .map(|_| {
-            let p = Point3::new(
-                rng.random_range(-0.9..0.9),
-                rng.random_range(-0.9..0.9),
-                rng.random_range(-0.4..1.2),
-            );
-            Isometry3::from_parts(Translation3::from(p.coords), random_rotation(&mut rng))
-        })
-        .collect();
+    let poses = poses_in_reach(1024, 5);
     let world: Vec<Isometry3<f64>> = poses.iter().map(|p| world_from_base * p).collect();
     type Query<'a> = Box<dyn Fn(usize) -> f64 + 'a>;
     let at = |i: usize| Point3::from(poses[i & 1023].translation.vector);

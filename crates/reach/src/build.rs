@@ -427,39 +427,29 @@ pub fn build(
     // 3. Seeding pass.
     let t = Instant::now();
     let bar = progress.bar(ctx.in_reach.len() as u64, "IK from samples".into());
-    let found: Vec<Vec<(usize, Vec<f64>)>> = (0..ctx.in_reach.len())
-        .into_par_iter()
-        .map(|ci| {
-            let mut scratch = Vec::new();
-            let mut neighbours = Vec::new();
-            ctx.neighbours(ci, &mut scratch, &mut neighbours);
-            let mut q_seed = vec![0.0; dof];
-            let mut out = Vec::new();
-            for k in 0..n {
-                let own = seeds[ci * n + k];
-                let candidates = std::iter::once(own).chain(
-                    neighbours
-                        .iter()
-                        .map(|&nb| seeds[nb * n + k])
-                        .filter(|_| own == u32::MAX),
-                );
-                let goal = ctx.goal(ctx.in_reach[ci] as usize, k);
-                let tries = candidates
-                    .filter(|&s| s != u32::MAX)
-                    .take(config.seeds_per_pass);
-                for id in tries {
-                    ctx.sample(u64::from(id), &mut q_seed);
-                    if let Some(q) = solve(&goal, &q_seed, &local, 0)? {
-                        out.push((k, q));
-                        break;
-                    }
+    let found = over_cells(&ctx, &bar, |ci, neighbours, q_seed, out| {
+        for k in 0..n {
+            let own = seeds[ci * n + k];
+            let candidates = std::iter::once(own).chain(
+                neighbours
+                    .iter()
+                    .map(|&nb| seeds[nb * n + k])
+                    .filter(|_| own == u32::MAX),
+            );
+            let goal = ctx.goal(ctx.in_reach[ci] as usize, k);
+            let tries = candidates
+                .filter(|&s| s != u32::MAX)
+                .take(config.seeds_per_pass);
+            for id in tries {
+                ctx.sample(u64::from(id), q_seed);
+                if let Some(q) = solve(&goal, q_seed, &local, 0)? {
+                    out.push((k, q));
+                    break;
                 }
             }
-            bar.inc(1);
-            Ok(out)
-        })
-        .collect::<Result<_, ReachError>>()?;
-    bar.finish_and_clear();
+        }
+        Ok(())
+    })?;
     solved_per_pass.push(apply(&found, n, dof, 0, &mut solutions, &mut solved));
     let seeding_s = t.elapsed().as_secs_f64();
 
@@ -471,39 +461,29 @@ pub fn build(
             ctx.in_reach.len() as u64,
             format!("propagate {pass}/{}", config.propagation_passes),
         );
-        let found: Vec<Vec<(usize, Vec<f64>)>> = (0..ctx.in_reach.len())
-            .into_par_iter()
-            .map(|ci| {
-                let mut scratch = Vec::new();
-                let mut neighbours = Vec::new();
-                ctx.neighbours(ci, &mut scratch, &mut neighbours);
-                let mut q_seed = vec![0.0; dof];
-                let mut out = Vec::new();
-                for k in 0..n {
-                    if solved[ci * n + k] != UNSOLVED {
-                        continue;
+        let found = over_cells(&ctx, &bar, |ci, neighbours, q_seed, out| {
+            for k in 0..n {
+                if solved[ci * n + k] != UNSOLVED {
+                    continue;
+                }
+                let goal = ctx.goal(ctx.in_reach[ci] as usize, k);
+                let fresh = neighbours
+                    .iter()
+                    .filter(|&&nb| solved[nb * n + k] == previous)
+                    .take(config.seeds_per_pass);
+                for &nb in fresh {
+                    let from = &solutions[(nb * n + k) * dof..(nb * n + k + 1) * dof];
+                    for (s, v) in q_seed.iter_mut().zip(from) {
+                        *s = f64::from(*v);
                     }
-                    let goal = ctx.goal(ctx.in_reach[ci] as usize, k);
-                    let fresh = neighbours
-                        .iter()
-                        .filter(|&&nb| solved[nb * n + k] == previous)
-                        .take(config.seeds_per_pass);
-                    for &nb in fresh {
-                        let from = &solutions[(nb * n + k) * dof..(nb * n + k + 1) * dof];
-                        for (s, v) in q_seed.iter_mut().zip(from) {
-                            *s = f64::from(*v);
-                        }
-                        if let Some(q) = solve(&goal, &q_seed, &local, 0)? {
-                            out.push((k, q));
-                            break;
-                        }
+                    if let Some(q) = solve(&goal, q_seed, &local, 0)? {
+                        out.push((k, q));
+                        break;
                     }
                 }
-                bar.inc(1);
-                Ok(out)
-            })
-            .collect::<Result<_, ReachError>>()?;
-        bar.finish_and_clear();
+            }
+            Ok(())
+        })?;
         let count = apply(&found, n, dof, pass as u8, &mut solutions, &mut solved);
         solved_per_pass.push(count);
         if count == 0 {
@@ -524,28 +504,21 @@ pub fn build(
             },
         )?;
         let bar = progress.bar(ctx.in_reach.len() as u64, "random restarts".into());
-        let found: Vec<Vec<(usize, Vec<f64>)>> = (0..ctx.in_reach.len())
-            .into_par_iter()
-            .map(|ci| {
-                let mut q_seed = vec![0.0; dof];
-                let mut out = Vec::new();
-                for k in 0..n {
-                    let bin = ci * n + k;
-                    if solved[bin] != UNSOLVED {
-                        continue;
-                    }
-                    let goal = ctx.goal(ctx.in_reach[ci] as usize, k);
-                    let seed = splitmix64(config.seed ^ splitmix64(bin as u64 ^ 0x5eed));
-                    ctx.sample(u64::from(u32::MAX) + bin as u64, &mut q_seed);
-                    if let Some(q) = solve(&goal, &q_seed, &restart, seed)? {
-                        out.push((k, q));
-                    }
+        let found = over_cells(&ctx, &bar, |ci, _, q_seed, out| {
+            for k in 0..n {
+                let bin = ci * n + k;
+                if solved[bin] != UNSOLVED {
+                    continue;
                 }
-                bar.inc(1);
-                Ok(out)
-            })
-            .collect::<Result<_, ReachError>>()?;
-        bar.finish_and_clear();
+                let goal = ctx.goal(ctx.in_reach[ci] as usize, k);
+                let seed = splitmix64(config.seed ^ splitmix64(bin as u64 ^ 0x5eed));
+                ctx.sample(u64::from(u32::MAX) + bin as u64, q_seed);
+                if let Some(q) = solve(&goal, q_seed, &restart, seed)? {
+                    out.push((k, q));
+                }
+            }
+            Ok(())
+        })?;
         solved_by_restarts = apply(&found, n, dof, 254, &mut solutions, &mut solved);
     }
     let restarts_s = t.elapsed().as_secs_f64();
@@ -592,9 +565,37 @@ pub fn build(
     Ok((map, report))
 }
 
+/// New solutions per in-reach cell: `(orientation, joints)`.
+type Found = Vec<Vec<(usize, Vec<f64>)>>;
+
+/// Runs `per_cell(cell, its in-reach face neighbours, a seed buffer, its new solutions)`
+/// over every in-reach cell on the rayon pool, ticking `bar`; the result is in cell order
+/// whatever the threads did.
+fn over_cells<F>(ctx: &Context<'_>, bar: &ProgressBar, per_cell: F) -> Result<Found, ReachError>
+where
+    F: Fn(usize, &[usize], &mut [f64], &mut Vec<(usize, Vec<f64>)>) -> Result<(), ReachError>
+        + Sync,
+{
+    let found = (0..ctx.in_reach.len())
+        .into_par_iter()
+        .map(|ci| {
+            let mut scratch = Vec::new();
+            let mut neighbours = Vec::new();
+            ctx.neighbours(ci, &mut scratch, &mut neighbours);
+            let mut q_seed = vec![0.0; ctx.model.dof()];
+            let mut out = Vec::new();
+            per_cell(ci, &neighbours, &mut q_seed, &mut out)?;
+            bar.inc(1);
+            Ok(out)
+        })
+        .collect::<Result<_, ReachError>>()?;
+    bar.finish_and_clear();
+    Ok(found)
+}
+
 /// Records new solutions (marked with `pass`); returns how many.
 fn apply(
-    found: &[Vec<(usize, Vec<f64>)>],
+    found: &Found,
     n: usize,
     dof: usize,
     pass: u8,

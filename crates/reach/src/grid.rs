@@ -100,16 +100,19 @@ impl Grid {
         }
     }
 
-    /// The trilinear stencil of `p` (finite) without derivatives: the corner cells
-    /// (`usize::MAX` outside the grid) and their weights, as [`Grid::corners`] orders them.
+    /// Per axis of `p` (finite): the lower corner's index, the lower and upper corners'
+    /// weights, and whether each lies in the grid; and the lower corner's cell index
+    /// (which may be off the grid) with the eight corners' offsets from it.
     #[inline]
     #[allow(clippy::needless_range_loop)] // fixed-size index loops, unrolled
-    pub(crate) fn corner_weights(&self, p: &Point3<f64>) -> ([usize; 8], [f64; 8]) {
+    fn stencil(&self, p: &Point3<f64>) -> Stencil {
         let inv = 1.0 / self.resolution_m;
         let mut lower = [0i64; 3];
         let mut w = [[0.0; 2]; 3];
         let mut inside = [[false; 2]; 3];
         for a in 0..3 {
+            // Clamp far-away points so the index arithmetic stays in range; such points
+            // have every corner outside and score 0 anyway.
             let ua = ((p[a] - self.min_corner_in_base[a]) * inv - 0.5)
                 .clamp(-2.0, self.dims[a] as f64 + 1.0);
             let f = ua.floor();
@@ -121,15 +124,27 @@ impl Grid {
         }
         let sy = self.dims[0] as i64;
         let sz = (self.dims[0] * self.dims[1]) as i64;
-        let base = lower[0] + lower[1] * sy + lower[2] * sz;
-        let offsets = [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1];
+        Stencil {
+            inv,
+            w,
+            inside,
+            base: lower[0] + lower[1] * sy + lower[2] * sz,
+            offsets: [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1],
+        }
+    }
+
+    /// The trilinear stencil of `p` (finite) without derivatives: the corner cells
+    /// (`usize::MAX` outside the grid) and their weights, as [`Grid::corners`] orders them.
+    #[inline]
+    pub(crate) fn corner_weights(&self, p: &Point3<f64>) -> ([usize; 8], [f64; 8]) {
+        let s = self.stencil(p);
         let mut cells = [usize::MAX; 8];
         let mut weights = [0.0; 8];
         for c in 0..8 {
             let (bx, by, bz) = (c & 1, (c >> 1) & 1, c >> 2);
-            if inside[0][bx] && inside[1][by] && inside[2][bz] {
-                cells[c] = (base + offsets[c]) as usize;
-                weights[c] = w[0][bx] * w[1][by] * w[2][bz];
+            if s.inside[0][bx] && s.inside[1][by] && s.inside[2][bz] {
+                cells[c] = (s.base + s.offsets[c]) as usize;
+                weights[c] = s.w[0][bx] * s.w[1][by] * s.w[2][bz];
             }
         }
         (cells, weights)
@@ -138,31 +153,9 @@ impl Grid {
     /// The trilinear stencil of `p` (finite), with weight derivatives. Corner `c` is
     /// offset by `(c & 1, (c >> 1) & 1, (c >> 2) & 1)` cells from the lower one.
     #[inline]
-    #[allow(clippy::needless_range_loop)] // fixed-size index loops, unrolled
     pub(crate) fn corners(&self, p: &Point3<f64>) -> Corners {
-        let inv = 1.0 / self.resolution_m;
-        let mut lower = [0i64; 3];
-        // Per axis: the weights of the lower and upper corner and their derivatives.
-        let mut w = [[0.0; 2]; 3];
-        let mut inside = [[false; 2]; 3];
-        for a in 0..3 {
-            // Clamp far-away points so the index arithmetic stays in range; such points
-            // have every corner outside and score 0 anyway.
-            let ua = ((p[a] - self.min_corner_in_base[a]) * inv - 0.5)
-                .clamp(-2.0, self.dims[a] as f64 + 1.0);
-            let f = ua.floor();
-            let i = f as i64;
-            let frac = ua - f;
-            lower[a] = i;
-            w[a] = [1.0 - frac, frac];
-            let n = self.dims[a] as i64;
-            inside[a] = [i >= 0 && i < n, i + 1 >= 0 && i + 1 < n];
-        }
-        let sy = self.dims[0] as i64;
-        let sz = (self.dims[0] * self.dims[1]) as i64;
-        let base = lower[0] + lower[1] * sy + lower[2] * sz;
-        let offsets = [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1];
-        let signs = [-inv, inv];
+        let s = self.stencil(p);
+        let signs = [-s.inv, s.inv];
         let mut corners = Corners {
             cells: [usize::MAX; 8],
             weights: [0.0; 8],
@@ -170,11 +163,11 @@ impl Grid {
         };
         for c in 0..8 {
             let (bx, by, bz) = (c & 1, (c >> 1) & 1, c >> 2);
-            if !(inside[0][bx] && inside[1][by] && inside[2][bz]) {
+            if !(s.inside[0][bx] && s.inside[1][by] && s.inside[2][bz]) {
                 continue;
             }
-            let (wx, wy, wz) = (w[0][bx], w[1][by], w[2][bz]);
-            corners.cells[c] = (base + offsets[c]) as usize;
+            let (wx, wy, wz) = (s.w[0][bx], s.w[1][by], s.w[2][bz]);
+            corners.cells[c] = (s.base + s.offsets[c]) as usize;
             corners.weights[c] = wx * wy * wz;
             corners.d_weights[c] = Vector3::new(
                 signs[bx] * wy * wz,
@@ -184,6 +177,15 @@ impl Grid {
         }
         corners
     }
+}
+
+/// What both stencils share (see [`Grid::stencil`]).
+struct Stencil {
+    inv: f64,
+    w: [[f64; 2]; 3],
+    inside: [[bool; 2]; 3],
+    base: i64,
+    offsets: [i64; 8],
 }
 
 #[cfg(test)]

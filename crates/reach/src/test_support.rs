@@ -1,7 +1,11 @@
 //! Synthetic maps for unit tests and benchmarks (a ball of reachable cells whose
 //! reachable orientations thin out with distance, from a fixed pseudo-random pattern).
 
-use nalgebra::Point3;
+use nalgebra::{Isometry3, Point3, Translation3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::check::random_rotation;
 
 use crate::chain::{ChainId, Fnv64};
 use crate::grid::Grid;
@@ -36,4 +40,20 @@ pub fn synthetic_map(resolution_m: f64, orientations: usize, seed: u64) -> Reach
     ReachabilityMap::from_parts(chain, seed, grid, set, bits).unwrap_or_else(|e| {
         panic!("synthetic map: {e}") // a bug in this helper
     })
+}
+
+/// `n` poses with positions in the iiwa's reach around its shoulder and uniformly random
+/// orientations (the query benchmarks' inputs).
+pub fn poses_in_reach(n: usize, seed: u64) -> Vec<Isometry3<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            let p = Point3::new(
+                rng.random_range(-0.9..0.9),
+                rng.random_range(-0.9..0.9),
+                rng.random_range(-0.4..1.2),
+            );
+            Isometry3::from_parts(Translation3::from(p.coords), random_rotation(&mut rng))
+        })
+        .collect()
 }
