@@ -85,6 +85,8 @@ fn benches(c: &mut Criterion) {
             velocities: vec![0.5; q0.len()],
             at_s: 0.05,
             until_s: 1e9,
+            closing_time_s: 0.0,
+            blend: None,
         };
         b.iter(|| {
             sp.follow(&reference, &config.limits, t, config.tick_s);

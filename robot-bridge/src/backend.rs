@@ -157,6 +157,8 @@ mod tests {
                 velocities: vec![2.0 * (t * 2.0_f64).cos(), -0.9 * (t * 3.0_f64).cos()],
                 at_s: t,
                 until_s: t + 0.05,
+                closing_time_s: 0.0,
+                blend: None,
             };
             if k > 300 {
                 sp.brake(&limits, dt);

@@ -36,6 +36,7 @@ pub struct BridgeConfig {
     pub tick_s: f64,
     pub command_period_s: f64,
     pub max_extrapolation_s: f64,
+    pub closing_time_s: f64,
     pub watchdog_timeout_s: f64,
     pub resume_tolerance: f64,
     pub gate: GateConfig,
@@ -134,6 +135,7 @@ impl BridgeConfig {
             tick_s: settings.tick_s(),
             command_period_s: settings.controller.command_period_s,
             max_extrapolation_s: settings.controller.max_extrapolation_s,
+            closing_time_s: settings.controller.closing_time_s,
             watchdog_timeout_s: settings.watchdog.timeout_s,
             resume_tolerance: settings.gate.resume_tolerance_rad,
             gate: GateConfig {
@@ -364,15 +366,21 @@ impl<B: Backend> Bridge<B> {
                 // Resume from where the arm is, moving as it moves.
                 self.setpoint
                     .reset_to(&self.measured.positions, &self.measured.velocities);
+                self.reference = None;
                 self.set_mode(BridgeMode::Running, String::new());
             }
             let at_s = self.t_s + self.config.command_period_s;
-            self.reference = Some(Reference {
-                positions: command.positions,
-                velocities: command.velocities,
+            self.reference = Some(Reference::blended(
+                self.reference.as_ref(),
+                &self.setpoint,
+                &self.config.limits,
+                self.t_s,
+                command.positions,
+                command.velocities,
                 at_s,
-                until_s: at_s + self.config.max_extrapolation_s,
-            });
+                at_s + self.config.max_extrapolation_s,
+                self.config.closing_time_s,
+            ));
         }
         if self.mode == BridgeMode::Running {
             let silent_s = self.t_s - self.last_accept_s;

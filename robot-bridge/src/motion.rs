@@ -9,11 +9,16 @@
 //!   in whole ticks before the limit.
 //!
 //! Following: a command gives positions `P` to be reached at a time `t_P` (one command period
-//! after it arrives) and velocities `V` there. Its reference is the line
-//! `r(t) = P + V·(t − t_P)`, clamped into the position limits, followed up to
-//! `t_P + max_extrapolation` and held after that. The set point closes the gap `e = r − p`
-//! at the reference's speed plus the fastest relative speed that can still be braked to zero
-//! within `|e|` (and no faster than lands exactly on it), clipped by the limits above. A
+//! after it arrives) and velocities `V` there. Its reference runs from where the previous
+//! reference is when the command arrives (position and velocity) along a cubic Hermite curve
+//! into `(P, V)` at `t_P`, then along the line `r(t) = P + V·(t − t_P)` up to
+//! `t_P + max_extrapolation`, and holds after that; all clamped into the position limits. So
+//! the reference is continuous in position and velocity across commands, and its acceleration
+//! is that of the planner's path. The set point moves at the reference's speed
+//! plus a closing speed towards it: `|e|/τ` for a gap `e = r − p` (a first-order pull with
+//! time constant `τ`, at least one tick), but never more than the relative speed that can
+//! still be braked to zero within `|e|`, so that large gaps close time-optimally without
+//! overshoot; all of it clipped by the limits above. A
 //! planner whose velocities are the finite differences of its positions gets a reference that
 //! passes through the arm's position when the command arrives, so the set point follows it
 //! exactly, at the planner's pace, one period behind.
@@ -90,19 +95,145 @@ pub struct Reference {
     pub at_s: f64,
     /// The reference moves along `velocities` until this time, then holds.
     pub until_s: f64,
+    /// How fast the set point closes a small gap to the reference: a first-order time
+    /// constant (s). 0 lands on it in one tick, which turns every small jump between one
+    /// command's line and the next into an acceleration spike (within the limits, but
+    /// harsh); a few ticks smooth them out. Large gaps close as fast as braking allows.
+    pub closing_time_s: f64,
+    /// Where the reference starts: from this state it runs along a cubic Hermite curve into
+    /// `(positions, velocities)` at `at_s`, so that position and velocity stay continuous
+    /// from one command to the next. `None`: the line alone.
+    pub blend: Option<Blend>,
+}
+
+/// The start of a reference's Hermite blend: the state it leaves from, and when it joins the
+/// command's line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Blend {
+    pub from_s: f64,
+    pub to_s: f64,
+    pub positions: Vec<f64>,
+    pub velocities: Vec<f64>,
+}
+
+/// The share of each joint's acceleration limit a blend may use; the rest is left for the set
+/// point to close gaps with.
+pub const BLEND_ACCELERATION_SHARE: f64 = 0.8;
+
+/// The longest a blend may take (s): a command further away than that is followed at the
+/// limits by the set point instead.
+pub const MAX_BLEND_S: f64 = 2.0;
+
+/// The Hermite curve from `(p0, v0)` to `(p1, v1)` over `h` seconds, at `s ∈ [0, 1]`.
+#[inline]
+fn hermite(p0: f64, v0: f64, p1: f64, v1: f64, h: f64, s: f64) -> (f64, f64) {
+    let (s2, s3) = (s * s, s * s * s);
+    let r = (2.0 * s3 - 3.0 * s2 + 1.0) * p0
+        + (s3 - 2.0 * s2 + s) * h * v0
+        + (3.0 * s2 - 2.0 * s3) * p1
+        + (s3 - s2) * h * v1;
+    let v = (6.0 * s2 - 6.0 * s) * (p0 - p1) / h
+        + (3.0 * s2 - 4.0 * s + 1.0) * v0
+        + (3.0 * s2 - 2.0 * s) * v1;
+    (r, v)
+}
+
+/// The largest acceleration of that curve (it is linear in time, so at an end).
+#[inline]
+fn hermite_peak_acceleration(p0: f64, v0: f64, p1: f64, v1: f64, h: f64) -> f64 {
+    let d = 6.0 * (p1 - p0) / (h * h);
+    (d - (4.0 * v0 + 2.0 * v1) / h)
+        .abs()
+        .max((-d + (2.0 * v0 + 4.0 * v1) / h).abs())
 }
 
 impl Reference {
-    /// The reference position and velocity of joint `j` at time `t_s`, clamped into `l`.
+    /// A reference for a new command at controller time `now_s`, blended from where the
+    /// previous reference is now (or from the set point, when there is none), so that the
+    /// reference's position and velocity are continuous across commands. The blend joins
+    /// the command's line at `at_s`, or later if that would need more than
+    /// [`BLEND_ACCELERATION_SHARE`] of a joint's acceleration limit (then the arm arrives
+    /// late rather than overshooting).
+    #[allow(clippy::too_many_arguments)]
+    pub fn blended(
+        previous: Option<&Reference>,
+        setpoint: &SetPoint,
+        limits: &[JointLimits],
+        now_s: f64,
+        positions: Vec<f64>,
+        velocities: Vec<f64>,
+        at_s: f64,
+        until_s: f64,
+        closing_time_s: f64,
+    ) -> Self {
+        let (p0, v0): (Vec<f64>, Vec<f64>) = match previous {
+            Some(r) => (0..limits.len())
+                .map(|j| r.at(j, now_s, &limits[j]))
+                .unzip(),
+            None => (setpoint.positions.clone(), setpoint.velocities.clone()),
+        };
+        let mut reference = Self {
+            positions,
+            velocities,
+            at_s,
+            until_s,
+            closing_time_s,
+            blend: None,
+        };
+        if at_s <= now_s {
+            return reference;
+        }
+        let mut h = at_s - now_s;
+        while h < MAX_BLEND_S {
+            let fits = limits.iter().enumerate().all(|(j, l)| {
+                let (p1, v1) = reference.line(j, now_s + h);
+                hermite_peak_acceleration(p0[j], v0[j], p1, v1, h)
+                    <= BLEND_ACCELERATION_SHARE * l.acceleration
+            });
+            if fits {
+                break;
+            }
+            h = (h * 1.25).min(MAX_BLEND_S);
+        }
+        reference.blend = Some(Blend {
+            from_s: now_s,
+            to_s: now_s + h,
+            positions: p0,
+            velocities: v0,
+        });
+        reference
+    }
+
+    /// The command's line (then hold) for joint `j` at `t_s`.
     #[inline]
-    pub fn at(&self, j: usize, t_s: f64, l: &JointLimits) -> (f64, f64) {
+    fn line(&self, j: usize, t_s: f64) -> (f64, f64) {
         let (moving, t) = if t_s < self.until_s {
             (true, t_s)
         } else {
             (false, self.until_s)
         };
         let r = self.positions[j] + self.velocities[j] * (t - self.at_s);
-        let v = if moving { self.velocities[j] } else { 0.0 };
+        (r, if moving { self.velocities[j] } else { 0.0 })
+    }
+
+    /// The unclamped reference of joint `j` at `t_s`: the blend, then the line, then the hold.
+    #[inline]
+    fn raw(&self, j: usize, t_s: f64) -> (f64, f64) {
+        if let Some(b) = &self.blend
+            && t_s < b.to_s
+        {
+            let h = b.to_s - b.from_s;
+            let (p1, v1) = self.line(j, b.to_s);
+            let s = ((t_s - b.from_s) / h).clamp(0.0, 1.0);
+            return hermite(b.positions[j], b.velocities[j], p1, v1, h, s);
+        }
+        self.line(j, t_s)
+    }
+
+    /// The reference position and velocity of joint `j` at time `t_s`, clamped into `l`.
+    #[inline]
+    pub fn at(&self, j: usize, t_s: f64, l: &JointLimits) -> (f64, f64) {
+        let (r, v) = self.raw(j, t_s);
         if r <= l.lower {
             (l.lower, v.max(0.0))
         } else if r >= l.upper {
@@ -142,7 +273,8 @@ impl SetPoint {
             let (p, v) = (&mut self.positions[j], &mut self.velocities[j]);
             let (r, vr) = reference.at(j, t_s, l);
             let e = r - *p;
-            let closing = braking_speed(e.abs(), l.acceleration, dt_s).min(e.abs() / dt_s);
+            let closing = braking_speed(e.abs(), l.acceleration, dt_s)
+                .min(e.abs() / reference.closing_time_s.max(dt_s));
             let v_new = bounded_velocity(vr + closing.copysign(e), *p, *v, l, dt_s);
             advance(p, v, v_new, l, dt_s);
         }
@@ -245,6 +377,8 @@ mod tests {
                 velocities: vec![0.3, 0.0],
                 at_s: t + period,
                 until_s: t + 2.0 * period,
+                closing_time_s: 0.0,
+                blend: None,
             };
             for _ in 0..(period / DT).round() as usize {
                 let before = sp.clone();
@@ -264,6 +398,96 @@ mod tests {
         assert!((sp.velocities[0] - 0.3).abs() < 1e-9);
     }
 
+    /// Peak acceleration following lines that jump by `jump` at every command.
+    fn peak_acceleration(closing_time_s: f64, jump: f64) -> f64 {
+        let l = limits();
+        let mut sp = SetPoint::at_rest(&[0.0, 0.0]);
+        let mut t = 0.0;
+        let mut peak = 0.0_f64;
+        for k in 0..40 {
+            let reference = Reference {
+                positions: vec![0.2 * (t + 0.05) + if k % 2 == 0 { jump } else { 0.0 }, 0.0],
+                velocities: vec![0.2, 0.0],
+                at_s: t + 0.05,
+                until_s: t + 0.1,
+                closing_time_s,
+                blend: None,
+            };
+            for _ in 0..12 {
+                let before = sp.clone();
+                sp.follow(&reference, &l, t, DT);
+                t += DT;
+                assert_within(&before, &sp, &l);
+                if k > 20 {
+                    peak = peak.max((sp.velocities[0] - before.velocities[0]).abs() / DT);
+                }
+            }
+        }
+        peak
+    }
+
+    #[test]
+    fn blended_references_are_continuous_and_gentle_on_a_curved_path() {
+        let l = limits();
+        let mut sp = SetPoint::at_rest(&[0.0, 0.0]);
+        let mut previous: Option<Reference> = None;
+        let (mut t, mut peak) = (0.0, 0.0_f64);
+        // q = 0.2·(1 − cos 4t): peak acceleration 3.2 rad/s², a third of the limit.
+        let path = |t: f64| (0.2 * (1.0 - (4.0 * t).cos()), 0.8 * (4.0 * t).sin());
+        for _ in 0..60 {
+            let (p, v) = path(t + 0.05);
+            let r = Reference::blended(
+                previous.as_ref(),
+                &sp,
+                &l,
+                t,
+                vec![p, 0.0],
+                vec![v, 0.0],
+                t + 0.05,
+                t + 0.1,
+                0.03,
+            );
+            if let Some(old) = &previous {
+                let (a, b) = (old.at(0, t, &l[0]), r.at(0, t, &l[0]));
+                assert!(
+                    (a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12,
+                    "{a:?} {b:?}"
+                );
+            }
+            for _ in 0..12 {
+                let before = sp.clone();
+                sp.follow(&r, &l, t, DT);
+                t += DT;
+                assert_within(&before, &sp, &l);
+                peak = peak.max((sp.velocities[0] - before.velocities[0]).abs() / DT);
+            }
+            previous = Some(r);
+        }
+        assert!(peak < 0.6 * 10.0, "peak acceleration {peak} rad/s²");
+        // And it is on the path, one period behind the planner.
+        let (p, _) = path(t);
+        assert!(
+            (sp.positions[0] - p).abs() < 0.01,
+            "{} vs {p}",
+            sp.positions[0]
+        );
+    }
+
+    #[test]
+    fn small_mismatches_between_commands_are_smoothed_not_snapped() {
+        // Half a milliradian between one command's line and the next.
+        let snapped = peak_acceleration(0.0, 0.0005);
+        let smoothed = peak_acceleration(0.03, 0.0005);
+        assert!(
+            snapped >= 0.9 * 10.0,
+            "one-tick closing peaks at {snapped} rad/s²"
+        );
+        assert!(
+            smoothed <= 0.5 * 10.0,
+            "smoothed closing peaks at {smoothed} rad/s²"
+        );
+    }
+
     #[test]
     fn a_step_is_taken_within_the_limits_and_settles() {
         let l = limits();
@@ -273,6 +497,8 @@ mod tests {
             velocities: vec![0.0, 0.0],
             at_s: 0.0,
             until_s: 0.0,
+            closing_time_s: 0.0,
+            blend: None,
         };
         let mut t = 0.0;
         for _ in 0..3000 {
@@ -295,6 +521,8 @@ mod tests {
             velocities: vec![1.5, -0.5],
             at_s: 0.0,
             until_s: 100.0,
+            closing_time_s: 0.0,
+            blend: None,
         };
         let mut t = 0.0;
         for _ in 0..2000 {
@@ -343,6 +571,8 @@ mod tests {
             velocities: vec![0.0, 0.0],
             at_s: 0.0,
             until_s: 0.0,
+            closing_time_s: 0.0,
+            blend: None,
         };
         let mut t = 0.0;
         for _ in 0..150 {
@@ -365,6 +595,8 @@ mod tests {
             velocities: vec![0.0, 0.0],
             at_s: 0.0,
             until_s: 0.0,
+            closing_time_s: 0.0,
+            blend: None,
         };
         let mut t = 0.0;
         // Braking from 1.6 rad/s at 10 rad/s² takes it 0.128 rad further out, no more.

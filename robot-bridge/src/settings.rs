@@ -81,6 +81,7 @@ pub struct ControllerSettings {
     pub rate_hz: f64,
     pub command_period_s: f64,
     pub max_extrapolation_s: f64,
+    pub closing_time_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -231,6 +232,12 @@ impl Settings {
             return Err(bad(
                 "controller.max_extrapolation_s",
                 format!("must be in [0, 10], got {}", c.max_extrapolation_s),
+            ));
+        }
+        if !(c.closing_time_s.is_finite() && (0.0..=1.0).contains(&c.closing_time_s)) {
+            return Err(bad(
+                "controller.closing_time_s",
+                format!("must be in [0, 1], got {}", c.closing_time_s),
             ));
         }
         positive("watchdog.timeout_s", self.watchdog.timeout_s, 60.0)?;

@@ -285,12 +285,20 @@ fn a_burst_is_latest_wins() {
         rig.now_ns += 1000; // 1 µs apart
         assert_eq!(rig.send(&c), Ok(()));
     }
-    rig.ticks(100);
     let c = rig.bridge.counters();
     assert_eq!(c.accepted, 1000);
     assert_eq!(c.superseded, 999);
-    // The last one is where the arm went.
-    assert!((rig.bridge.measured().positions[0] - (q0[0] + 0.00999)).abs() < 1e-9);
+    // The planner then holds the burst's last target: the arm goes there, not to any
+    // earlier one.
+    let mut last = q0.clone();
+    last[0] += 0.00999;
+    for _ in 0..20 {
+        let c = rig.command(last.clone(), vec![0.0; 7]);
+        assert_eq!(rig.send(&c), Ok(()));
+        rig.ticks(12);
+    }
+    let moved = rig.bridge.measured().positions[0] - q0[0];
+    assert!((moved - 0.00999).abs() < 1e-6, "moved {moved}");
     rig.assert_limits_held();
 }
 

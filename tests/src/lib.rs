@@ -316,8 +316,12 @@ impl Drop for Service {
 }
 
 /// The test's own Zenoh session: a router listening on a free loopback port, which every
-/// spawned process connects to (`-e <endpoint>`), so they all reach each other through it.
-/// Multicast scouting is off.
+/// spawned process connects to (`-e <endpoint>`). Multicast scouting is off.
+///
+/// Routing: the router routes for its clients, and between a client and a peer. Two *peers*
+/// that only connect to it (and listen nowhere) do not reach each other: peers expect to mesh
+/// directly. So start at most one process under test as a peer and the rest with
+/// `-m client`, or give each peer a `-l` endpoint of its own (`free_endpoint()`).
 pub struct Hub {
     session: Session,
     endpoint: String,

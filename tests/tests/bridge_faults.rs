@@ -66,6 +66,8 @@ impl Rig {
         let s = Service::spawn(
             "command-streamer",
             &[
+                "-m",
+                "client",
                 "-e",
                 self.hub.endpoint(),
                 "--prefix",

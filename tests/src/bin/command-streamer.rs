@@ -39,7 +39,7 @@ struct Args {
     zenoh: ZenohArgs,
 }
 
-#[tokio::main(flavor = "current_thread")]
+#[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let keys = Keys::new(&args.prefix)?;
