@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 use nalgebra::Point3;
 use sightline_reach::check::independent_check;
 use sightline_reach::{
-    BuildConfig, ChainId, Progress, ReachBound, ReachError, ReachabilityMap, build,
+    BuildConfig, ChainId, Progress, ReachBound, ReachError, ReachabilityMap, build, cache,
 };
 use sightline_robot::{LoadOptions, RobotModel, iiwa14};
 
@@ -209,4 +209,48 @@ fn the_shoulder_cell_is_reachable_in_most_orientations_nowhere_near_the_base_pla
     let middle = map.value(&Point3::new(0.6, 0.0, 0.36));
     assert!(middle > 0.5, "V at the arm's middle: {middle}");
     assert_eq!(map.value(&Point3::new(0.0, 2.0, 0.36)), 0.0);
+}
+
+#[test]
+fn the_cache_builds_once_then_reads_back_and_rebuilds_a_damaged_file() {
+    let dir = std::env::temp_dir().join(format!("sightline-reach-cache-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let model = model();
+    let chain = ChainId::iiwa14(&model);
+    let small = BuildConfig {
+        resolution_m: 0.3,
+        ..config()
+    };
+    let path = cache::cached_path(Some(&dir), &chain, &small);
+    assert!(!path.exists());
+    let built = cache::load_or_build(Some(&dir), &model, &chain, &small, Progress::Hidden).unwrap();
+    assert!(path.is_file());
+    let bytes = std::fs::read(&path).unwrap();
+    assert_eq!(bytes, built.to_bytes());
+    // A second call reads the file: make the cached copy recognisably different (a valid
+    // map with one cell cleared) and see that it comes back as it is.
+    let mut bits = built.bits().to_vec();
+    let cell = bits.iter().position(|w| *w != 0).unwrap();
+    bits[cell] = 0;
+    let marked = ReachabilityMap::from_parts(
+        built.chain().clone(),
+        built.build_hash(),
+        built.grid().clone(),
+        built.orientations().clone(),
+        bits,
+    )
+    .unwrap();
+    marked.save(&path).unwrap();
+    let read = cache::load_or_build(Some(&dir), &model, &chain, &small, Progress::Hidden).unwrap();
+    assert_eq!(read.bits()[cell], 0);
+    // A damaged file is built again.
+    let mut damaged = std::fs::read(&path).unwrap();
+    let n = damaged.len();
+    damaged[n / 2] ^= 1;
+    std::fs::write(&path, &damaged).unwrap();
+    let rebuilt =
+        cache::load_or_build(Some(&dir), &model, &chain, &small, Progress::Hidden).unwrap();
+    assert_eq!(rebuilt.to_bytes(), built.to_bytes());
+    assert_eq!(std::fs::read(&path).unwrap(), built.to_bytes());
+    std::fs::remove_dir_all(&dir).ok();
 }
