@@ -15,6 +15,7 @@ mod exit;
 mod reach;
 mod robot;
 mod robot_ik;
+mod sim_node;
 mod wire;
 
 /// Sightline: keep a moving target in view of an arm-mounted camera, dodging obstacles.
@@ -39,6 +40,8 @@ enum Command {
     Detect(detect::Args),
     /// Lock-step evaluation: the paper's Tables I and II, beside the paper's numbers.
     Eval(eval::Args),
+    /// The simulator as a real-time node: publishes the world, scores the run live.
+    SimNode(sim_node::Args),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Reachability(args) => reach::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::SimNode(args) => sim_node::run(args),
     };
     exit::report(result)
 }

@@ -82,8 +82,19 @@ fn declare_error(what: &'static str, key: &str, e: impl std::fmt::Display) -> Ag
     }
 }
 
-/// Runs `camera` with `settings` over a Zenoh session from `zenoh` (default: connect to the
-/// local hub) until `shutdown` completes or a non-looping recording ends.
+/// The built-in endpoints of a camera (and of the sim node): connect to the local hub
+/// ([`DefaultEndpoints::spoke`]) and also listen on an ephemeral loopback port. Peers that
+/// connect to a peer hub reach the hub but not each other unless they can mesh: the hub
+/// gossips each spoke's listening locator and the spokes connect directly, so the world
+/// state (sim node) and the joint state (bridge) reach the camera without a router.
+pub fn default_endpoints() -> DefaultEndpoints {
+    let mut endpoints = DefaultEndpoints::spoke();
+    endpoints.listen = vec!["tcp/127.0.0.1:0".into()];
+    endpoints
+}
+
+/// Runs `camera` with `settings` over a Zenoh session from `zenoh` (default:
+/// [`default_endpoints`]) until `shutdown` completes or a non-looping recording ends.
 pub async fn run(
     settings: &Settings,
     camera: Camera,
@@ -92,7 +103,7 @@ pub async fn run(
 ) -> Result<RunSummary, AgentError> {
     let keys = settings.keys()?;
     let id = camera.camera_id().to_owned();
-    let session = zenoh.open(&DefaultEndpoints::spoke()).await?;
+    let session = zenoh.open(&default_endpoints()).await?;
     let joint_names = camera.joint_names();
     let inputs = Arc::new(SharedInputs::new(Inputs::new(
         joint_names.clone().unwrap_or_default(),
@@ -165,6 +176,8 @@ pub async fn run(
         settings.clock_offset_ms
     );
 
+    // For whoever started this process: everything is declared.
+    println!("ready: camera {id}");
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let loop_inputs = Arc::clone(&inputs);
     let options = LoopOptions {

@@ -153,7 +153,7 @@ fn main() -> ExitCode {
     // Bad Zenoh flags are bad input too: check them before starting.
     if let Err(e) = args
         .zenoh
-        .to_config(&sightline_transport::DefaultEndpoints::spoke())
+        .to_config(&edge_camera::agent::default_endpoints())
     {
         eprintln!("error: {e}");
         return ExitCode::from(2);

@@ -157,6 +157,11 @@ impl Keys {
         self.keyed("planner", planner_id, "status")
     }
 
+    /// Status of every planner (for a subscription).
+    pub fn all_planner_status(&self) -> String {
+        format!("{}/planner/*/status", self.prefix)
+    }
+
     pub fn world_state(&self) -> String {
         format!("{}/sim/world", self.prefix)
     }
@@ -217,6 +222,7 @@ mod tests {
             "cell-3/lab/alive/bridge/iiwa"
         );
         assert_eq!(keys.world_state(), "cell-3/lab/sim/world");
+        assert_eq!(keys.all_planner_status(), "cell-3/lab/planner/*/status");
     }
 
     #[test]

@@ -1,6 +1,11 @@
 //! System tests of the edge cameras and the sim node: the real `edge-camera` and
 //! `sightline sim-node` binaries over Zenoh on loopback (dynamic ports, multicast off, a
 //! timeout on every wait). The arm and the planner are played by the test's own session.
+//! The test's hub is either a Zenoh router whose clients the services are, or (as the
+//! one-machine default deploys them) a peer that the services connect to as peers, each also
+//! listening on an ephemeral loopback port so that they mesh. (A router does not forward
+//! between two peers, and a peer hub does not forward between its spokes: without their own
+//! listening port two spokes would never hear each other.)
 //!
 //! Build the binaries first (`cargo build -p edge-camera -p sightline`), or run
 //! `cargo test --workspace`.
@@ -25,10 +30,63 @@ use sightline_sim::world::{Stream, rng_stream};
 use sightline_sim::{
     Body, Case, DepthSensor, Renderer, ScenarioFile, SceneView, Shape, World, load_robot,
 };
-use sightline_system_tests::{Hub, Recorder, Service, WAIT, unique_prefix};
+use sightline_system_tests::{Hub, Recorder, Service, WAIT, free_endpoint, unique_prefix, within};
 use sightline_transport::now_ns;
+use sightline_transport::zenoh::Session;
+use sightline_transport::{DefaultEndpoints, ZenohArgs};
 
 const ROBOT: &str = "iiwa";
+
+/// The test's end of the network.
+struct Net {
+    session: Session,
+    endpoint: String,
+    /// The Zenoh mode the services run in.
+    mode: &'static str,
+    _router: Option<Hub>,
+}
+
+impl Net {
+    /// A router hub; the services are its clients.
+    async fn router() -> anyhow::Result<Self> {
+        let hub = Hub::start().await?;
+        Ok(Net {
+            session: hub.session().clone(),
+            endpoint: hub.endpoint().to_owned(),
+            mode: "client",
+            _router: Some(hub),
+        })
+    }
+
+    /// A peer hub; the services are peers with their default (meshing) endpoints.
+    async fn peer() -> anyhow::Result<Self> {
+        let endpoint = free_endpoint()?;
+        let args = ZenohArgs {
+            listen: vec![endpoint.clone()],
+            ..Default::default()
+        };
+        let session = within(
+            "the test's peer session",
+            WAIT,
+            args.open(&DefaultEndpoints::default()),
+        )
+        .await??;
+        Ok(Net {
+            session,
+            endpoint,
+            mode: "peer",
+            _router: None,
+        })
+    }
+
+    fn session(&self) -> &Session {
+        &self.session
+    }
+
+    fn endpoint(&self) -> &str {
+        &self.endpoint
+    }
+}
 
 fn config(name: &str) -> String {
     format!(
@@ -38,7 +96,7 @@ fn config(name: &str) -> String {
 }
 
 /// The test plays the arm: the scenario's initial joints, published at 100 Hz.
-fn fake_arm(hub: &Hub, keys: &Keys) -> tokio::task::JoinHandle<()> {
+fn fake_arm(hub: &Net, keys: &Keys) -> tokio::task::JoinHandle<()> {
     let session = hub.session().clone();
     let key = keys.robot_state(ROBOT).unwrap();
     let file = ScenarioFile::paper();
@@ -66,9 +124,11 @@ fn fake_arm(hub: &Hub, keys: &Keys) -> tokio::task::JoinHandle<()> {
     })
 }
 
-fn sim_node(hub: &Hub, prefix: &str, extra: &[&str]) -> anyhow::Result<Service> {
+fn sim_node(hub: &Net, prefix: &str, extra: &[&str]) -> anyhow::Result<Service> {
     let mut args = vec![
         "sim-node",
+        "-m",
+        hub.mode,
         "-e",
         hub.endpoint(),
         "--prefix",
@@ -80,7 +140,7 @@ fn sim_node(hub: &Hub, prefix: &str, extra: &[&str]) -> anyhow::Result<Service> 
     Service::spawn("sightline", &args)
 }
 
-fn camera(hub: &Hub, prefix: &str, settings: &str, extra: &[&str]) -> anyhow::Result<Service> {
+fn camera(hub: &Net, prefix: &str, settings: &str, extra: &[&str]) -> anyhow::Result<Service> {
     let path = config(settings);
     let mut args = vec![
         "-e",
@@ -176,8 +236,8 @@ fn codec_of(codec: WireCodec) -> DepthCodec {
     }
 }
 
-async fn camera_info(hub: &Hub, key: String) -> anyhow::Result<Vec<CameraInfo>> {
-    let replies = sightline_system_tests::within("a camera info query", WAIT, async {
+async fn camera_info(hub: &Net, key: String) -> anyhow::Result<Vec<CameraInfo>> {
+    let replies = within("a camera info query", WAIT, async {
         hub.session().get(key.clone()).await
     })
     .await?
@@ -192,7 +252,7 @@ async fn camera_info(hub: &Hub, key: String) -> anyhow::Result<Vec<CameraInfo>> 
     Ok(infos)
 }
 
-async fn alive_cameras(hub: &Hub, keys: &Keys) -> anyhow::Result<Vec<String>> {
+async fn alive_cameras(hub: &Net, keys: &Keys) -> anyhow::Result<Vec<String>> {
     let replies = hub
         .session()
         .liveliness()
@@ -217,7 +277,7 @@ async fn alive_cameras(hub: &Hub, keys: &Keys) -> anyhow::Result<Vec<String>> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn camera_frames_against_a_sim_node_decode_and_match_a_render_of_the_same_world()
 -> anyhow::Result<()> {
-    let hub = Hub::start().await?;
+    let hub = Net::router().await?;
     let prefix = unique_prefix("camera-render");
     let keys = Keys::new(&prefix)?;
     let wrist_frames =
@@ -297,8 +357,9 @@ async fn camera_frames_against_a_sim_node_decode_and_match_a_render_of_the_same_
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn killing_one_camera_leaves_the_other_publishing_and_removes_its_liveliness_token()
 -> anyhow::Result<()> {
-    let hub = Hub::start().await?;
     let prefix = unique_prefix("camera-kill");
+    // The one-machine default: peers meshing through a peer hub.
+    let hub = Net::peer().await?;
     let keys = Keys::new(&prefix)?;
     let wrist_frames =
         Recorder::<DepthFrame>::start(hub.session(), keys.camera_depth("wrist")?).await?;
@@ -359,7 +420,7 @@ async fn killing_one_camera_leaves_the_other_publishing_and_removes_its_liveline
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_camera_fed_garbage_on_its_input_keys_counts_and_drops_it_and_keeps_publishing()
 -> anyhow::Result<()> {
-    let hub = Hub::start().await?;
+    let hub = Net::router().await?;
     let prefix = unique_prefix("camera-garbage");
     let keys = Keys::new(&prefix)?;
     let frames = Recorder::<DepthFrame>::start(hub.session(), keys.camera_depth("wrist")?).await?;
@@ -462,7 +523,7 @@ fn report_path(name: &str) -> PathBuf {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_sim_node_without_arm_or_planner_runs_its_duration_and_reports_it() -> anyhow::Result<()>
 {
-    let hub = Hub::start().await?;
+    let hub = Net::router().await?;
     let prefix = unique_prefix("sim-alone");
     let keys = Keys::new(&prefix)?;
     let worlds = Recorder::<WorldState>::start(hub.session(), keys.world_state()).await?;
@@ -511,7 +572,7 @@ async fn the_sim_node_without_arm_or_planner_runs_its_duration_and_reports_it() 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_sim_node_scores_tracking_from_the_arm_and_ik_failures_from_the_planner()
 -> anyhow::Result<()> {
-    let hub = Hub::start().await?;
+    let hub = Net::router().await?;
     let prefix = unique_prefix("sim-score");
     let keys = Keys::new(&prefix)?;
     let json = report_path("score");
