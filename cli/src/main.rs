@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod codec;
+mod demo;
 mod detect;
 mod eval;
 mod exit;
@@ -28,6 +29,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The whole closed loop on this machine, in real time: simulator, two cameras, the
+    /// planner and the bridge as separate processes over Zenoh.
+    Demo(demo::Args),
     /// Check wire buffers: verify and print files holding Sightline messages.
     Wire(wire::Args),
     /// Robot model: inspect a URDF, forward kinematics.
@@ -47,6 +51,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(args) => demo::run(args),
         Command::Wire(args) => wire::run(args),
         Command::Robot(args) => robot::run(args),
         Command::Codec(args) => codec::run(args),

@@ -1,0 +1,505 @@
+//! `sightline demo`: the whole closed loop on one machine, in real time.
+//!
+//! The demo's own Zenoh session is the run's router. It starts the simulator node
+//! (`sightline sim-node`), the robot bridge with its simulated arm, the wrist and the external edge cameras, and the
+//! planner service, each as its own process, joined over loopback TCP with no multicast.
+//! It prints a live status line from what it hears on the wire, and at the end the sim
+//! node's ground-truth metrics and the latencies it measured (median and p99).
+
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow};
+use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus, WireMessage};
+use sightline_sim::{Case, ScenarioFile};
+
+use sightline_transport::{Mode, ZenohArgs, now_ns};
+
+use crate::exit::CliError;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The case: s1-0, s1-1, s1-2 (scenario 1 with 0, 1, 2 obstacles), s2-stop, s2-move.
+    #[arg(long, default_value = "s1-1")]
+    scenario: String,
+    /// Seconds of real time to run.
+    #[arg(long, default_value_t = 30.0)]
+    duration: f64,
+    /// The seed of the world's random motions.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The configuration of U: track_occl, track_occl_col, track_occl_reach or all.
+    #[arg(long, default_value = "all")]
+    u: String,
+    /// Keep every process's log in this folder [default: a fresh temporary folder].
+    #[arg(long, value_name = "DIR")]
+    logs: Option<PathBuf>,
+    /// Seconds to wait for the planner's first status (its first start builds the
+    /// reachability map, about a minute).
+    #[arg(long, default_value_t = 300.0)]
+    start_timeout: f64,
+}
+
+/// The service binaries the demo starts, beside `sightline` itself.
+const SERVICES: [&str; 3] = ["robot-bridge", "edge-camera", "planner-service"];
+
+fn free_port() -> Result<u16, CliError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")
+        .context("finding a free loopback port")
+        .map_err(CliError::failure)?;
+    let port = listener
+        .local_addr()
+        .context("reading the bound port")
+        .map_err(CliError::failure)?
+        .port();
+    Ok(port)
+}
+
+/// The folder holding `sightline` and, once built, the services.
+fn binary_dir() -> Result<PathBuf, CliError> {
+    let exe = std::env::current_exe()
+        .context("locating the sightline binary")
+        .map_err(CliError::failure)?;
+    exe.parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| CliError::failure(anyhow!("{} has no parent folder", exe.display())))
+}
+
+/// Makes sure the service binaries exist beside `sightline`: under `cargo run` it builds
+/// them with the same profile; otherwise it says how.
+fn ensure_services(dir: &Path) -> Result<(), CliError> {
+    let missing: Vec<&str> = SERVICES
+        .iter()
+        .copied()
+        .filter(|name| !dir.join(name).is_file())
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let release = dir.file_name().is_some_and(|n| n == "release");
+    let Ok(cargo) = std::env::var("CARGO") else {
+        return Err(CliError::usage(anyhow!(
+            "{} not found beside {}; build them first: cargo build {}--bins -p robot-bridge -p edge-camera -p planner-service",
+            missing.join(", "),
+            dir.display(),
+            if release { "--release " } else { "" }
+        )));
+    };
+    println!("demo: building {} (first run only)", missing.join(", "));
+    let mut build = Command::new(cargo);
+    build.args([
+        "build",
+        "--bins",
+        "-p",
+        "robot-bridge",
+        "-p",
+        "edge-camera",
+        "-p",
+        "planner-service",
+    ]);
+    if release {
+        build.arg("--release");
+    }
+    let status = build
+        .status()
+        .context("running cargo build for the services")
+        .map_err(CliError::failure)?;
+    if !status.success() {
+        return Err(CliError::failure(anyhow!(
+            "building the services failed ({status})"
+        )));
+    }
+    Ok(())
+}
+
+/// One child process, its name and its log file; terminated (SIGTERM, then SIGKILL) on drop.
+struct Process {
+    name: &'static str,
+    child: Child,
+}
+
+impl Process {
+    fn spawn(
+        name: &'static str,
+        program: &Path,
+        args: &[String],
+        logs: &Path,
+    ) -> Result<Self, CliError> {
+        let log = |suffix: &str| {
+            File::create(logs.join(format!("{name}.{suffix}")))
+                .with_context(|| format!("creating the log of {name} in {}", logs.display()))
+                .map_err(CliError::failure)
+        };
+        let child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(log("out")?)
+            .stderr(log("log")?)
+            .spawn()
+            .with_context(|| format!("starting {name} ({})", program.display()))
+            .map_err(CliError::failure)?;
+        Ok(Self { name, child })
+    }
+
+    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// SIGTERM, then up to `grace` for a clean exit, then SIGKILL.
+    fn stop(&mut self, grace: Duration) {
+        if self.exited().is_some() {
+            return;
+        }
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        let until = Instant::now() + grace;
+        while Instant::now() < until {
+            if self.exited().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        self.stop(Duration::from_secs(3));
+    }
+}
+
+/// What the demo hears on the wire.
+#[derive(Debug, Default)]
+struct Observed {
+    mode: Option<BridgeMode>,
+    joint_states: u64,
+    statuses: u64,
+    ik_ok: u64,
+    ik_ran: u64,
+    seen: u64,
+    distance_m: f64,
+    nearest_obstacle_m: f64,
+    command_latency_ms: Vec<f64>,
+    frame_age_ms: Vec<f64>,
+    step_ms: Vec<f64>,
+    commands: u64,
+}
+
+fn percentile(values: &[f64], p: f64) -> Option<f64> {
+    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if sorted.is_empty() {
+        return None;
+    }
+    sorted.sort_by(f64::total_cmp);
+    let index = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted.get(index).copied()
+}
+
+fn stats_line(name: &str, values: &[f64]) -> String {
+    match (percentile(values, 0.5), percentile(values, 0.99)) {
+        (Some(median), Some(p99)) => {
+            format!(
+                "  {name:<44} median {median:>7.2} ms   p99 {p99:>7.2} ms   ({} samples)",
+                values.len()
+            )
+        }
+        _ => format!("  {name:<44} no samples"),
+    }
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    Case::parse(&args.scenario).map_err(CliError::usage)?;
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        return Err(CliError::usage(anyhow!(
+            "--duration {} must be positive",
+            args.duration
+        )));
+    }
+    let scenario = ScenarioFile::paper();
+    let initial_joints = scenario
+        .robot
+        .initial_joints_rad
+        .iter()
+        .map(|q| format!("{q}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let dir = binary_dir()?;
+    ensure_services(&dir)?;
+    let logs = match &args.logs {
+        Some(dir) => dir.clone(),
+        None => std::env::temp_dir().join(format!("sightline-demo-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&logs)
+        .with_context(|| format!("creating {}", logs.display()))
+        .map_err(CliError::failure)?;
+    let hub_port = free_port()?;
+    let planner_port = free_port()?;
+    let hub = format!("tcp/127.0.0.1:{hub_port}");
+    let sightline = std::env::current_exe()
+        .context("locating the sightline binary")
+        .map_err(CliError::failure)?;
+    let sim_json = logs.join("sim-node.json");
+    println!(
+        "demo: case {} seed {} for {:.0} s, U = {}; logs in {}",
+        args.scenario,
+        args.seed,
+        args.duration,
+        args.u,
+        logs.display()
+    );
+
+    // The demo's own session is the run's Zenoh router: it is up before any child starts,
+    // every child connects to it, and it observes the run.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("starting the runtime")
+        .map_err(CliError::failure)?;
+    let observer = ZenohArgs {
+        mode: Some(Mode::Router),
+        listen: vec![hub.clone()],
+        ..ZenohArgs::default()
+    };
+    let session = runtime
+        .block_on(observer.open(&Default::default()))
+        .map_err(CliError::failure)?;
+    let spoke = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = vec!["-e".into(), hub.clone()];
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let mut processes = Vec::new();
+    processes.push(Process::spawn(
+        "sim-node",
+        &sightline,
+        &[
+            "sim-node".to_owned(),
+            "--case".into(),
+            args.scenario.clone(),
+            "--seed".into(),
+            args.seed.to_string(),
+            "--duration".into(),
+            args.duration.to_string(),
+            "--start".into(),
+            "planner".into(),
+            "--start-timeout-s".into(),
+            args.start_timeout.to_string(),
+            "--status-every-s".into(),
+            "0".into(),
+            "--json".into(),
+            sim_json.display().to_string(),
+            "-e".into(),
+            hub.clone(),
+        ],
+        &logs,
+    )?);
+    processes.push(Process::spawn(
+        "robot-bridge",
+        &dir.join("robot-bridge"),
+        &spoke(&["--initial-joints", &initial_joints]),
+        &logs,
+    )?);
+    for camera in ["wrist", "external"] {
+        let name = if camera == "wrist" {
+            "edge-camera-wrist"
+        } else {
+            "edge-camera-external"
+        };
+        processes.push(Process::spawn(
+            name,
+            &dir.join("edge-camera"),
+            &spoke(&["--camera-id", camera]),
+            &logs,
+        )?);
+    }
+    let planner_listen = format!("tcp/127.0.0.1:{planner_port}");
+    processes.push(Process::spawn(
+        "planner-service",
+        &dir.join("planner-service"),
+        &spoke(&["-l", &planner_listen, "--u", &args.u]),
+        &logs,
+    )?);
+
+    let keys = Keys::default();
+    let observed = Arc::new(Mutex::new(Observed::default()));
+    let _subscribers = runtime
+        .block_on(async {
+            let state = {
+                let observed = observed.clone();
+                session
+                    .declare_subscriber(keys.robot_state("iiwa")?)
+                    .callback(move |sample| {
+                        if let (Ok(state), Ok(mut o)) = (
+                            JointState::decode(&sample.payload().to_bytes()),
+                            observed.lock(),
+                        ) {
+                            o.mode = Some(state.mode);
+                            o.joint_states += 1;
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow!("{e}"))?
+            };
+            let status = {
+                let observed = observed.clone();
+                session
+                    .declare_subscriber(keys.planner_status("planner")?)
+                    .callback(move |sample| {
+                        if let (Ok(s), Ok(mut o)) = (
+                            PlannerStatus::decode(&sample.payload().to_bytes()),
+                            observed.lock(),
+                        ) {
+                            o.statuses += 1;
+                            if s.ik_outcome != sightline_schemas::IkOutcome::NotRun {
+                                o.ik_ran += 1;
+                                o.ik_ok +=
+                                    u64::from(s.ik_outcome == sightline_schemas::IkOutcome::Ok);
+                            }
+                            o.seen += u64::from(s.target_seen);
+                            o.distance_m = s.terms.target_distance_m;
+                            o.nearest_obstacle_m = s.nearest_obstacle_m;
+                            if s.frames_fused > 0 {
+                                o.frame_age_ms.push(f64::from(s.newest_frame_age_ms));
+                            }
+                            o.step_ms.push(f64::from(s.timings.total_us) / 1000.0);
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow!("{e}"))?
+            };
+            let commands = {
+                let observed = observed.clone();
+                session
+                    .declare_subscriber(keys.robot_command("iiwa")?)
+                    .callback(move |sample| {
+                        let received = now_ns();
+                        if let (Ok(c), Ok(mut o)) = (
+                            JointCommand::decode(&sample.payload().to_bytes()),
+                            observed.lock(),
+                        ) {
+                            o.commands += 1;
+                            o.command_latency_ms
+                                .push((received - c.header.stamp_ns) as f64 / 1e6);
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow!("{e}"))?
+            };
+            anyhow::Ok((state, status, commands))
+        })
+        .map_err(CliError::failure)?;
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let interrupted = interrupted.clone();
+        runtime.spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                interrupted.store(true, Ordering::SeqCst);
+            }
+        });
+    }
+
+    // Live status until the sim node finishes its run.
+    let started = Instant::now();
+    let overall = Duration::from_secs_f64(args.duration + args.start_timeout + 30.0);
+    let mut failed: Option<String> = None;
+    loop {
+        std::thread::sleep(Duration::from_millis(500));
+        if interrupted.load(Ordering::SeqCst) {
+            println!();
+            println!("demo: interrupted");
+            break;
+        }
+        if let Some(status) = processes[0].exited() {
+            println!();
+            if !status.success() {
+                failed = Some(format!("sim-node exited with {status}"));
+            }
+            break;
+        }
+        if let Some(p) = processes
+            .iter_mut()
+            .skip(1)
+            .find_map(|p| p.exited().map(|s| (p.name, s)))
+        {
+            println!();
+            failed = Some(format!("{} exited early with {}", p.0, p.1));
+            break;
+        }
+        if started.elapsed() > overall {
+            println!();
+            failed = Some("the run did not finish in time".into());
+            break;
+        }
+        let line = match observed.lock() {
+            Ok(o) if o.statuses == 0 => format!(
+                "demo: {:>5.1} s  waiting for the planner's first step (first start builds the reachability map)",
+                started.elapsed().as_secs_f64()
+            ),
+            Ok(o) => format!(
+                "demo: {:>5.1} s  bridge {:<8} steps {:>5}  target seen {:>5.1}%  IK ok {:>5.1}%  d {:.2} m  nearest obstacle {:.2} m",
+                started.elapsed().as_secs_f64(),
+                o.mode.map_or("?".to_owned(), |m| m.to_string()),
+                o.statuses,
+                100.0 * o.seen as f64 / o.statuses.max(1) as f64,
+                100.0 * o.ik_ok as f64 / o.ik_ran.max(1) as f64,
+                o.distance_m,
+                o.nearest_obstacle_m,
+            ),
+            Err(_) => break,
+        };
+        print!("\r{line:<140}");
+        use std::io::Write as _;
+        let _ = std::io::stdout().flush();
+    }
+    for process in processes.iter_mut().rev() {
+        process.stop(Duration::from_secs(5));
+    }
+    drop(_subscribers);
+    let _ = runtime.block_on(async { session.close().await });
+
+    // The sim node's report: its ground-truth metrics.
+    if let Ok(file) = File::open(logs.join("sim-node.out")) {
+        println!("--- ground truth (sim-node) ---");
+        for line in BufReader::new(file).lines().map_while(Result::ok) {
+            println!("{line}");
+        }
+    }
+    let o = observed
+        .lock()
+        .map_err(|_| CliError::failure(anyhow!("observer state poisoned")))?;
+    println!("--- on the wire (observed by the demo) ---");
+    println!(
+        "  {} joint states, {} planner steps, {} commands; IK ok on {} of {} steps it ran",
+        o.joint_states, o.statuses, o.commands, o.ik_ok, o.ik_ran
+    );
+    println!(
+        "{}",
+        stats_line("planner step (start to command)", &o.step_ms)
+    );
+    println!(
+        "{}",
+        stats_line("command: step start to receipt here", &o.command_latency_ms)
+    );
+    println!(
+        "{}",
+        stats_line("newest fused frame's age at the step", &o.frame_age_ms)
+    );
+    println!("logs: {}", logs.display());
+    match failed {
+        Some(reason) => Err(CliError::failure(anyhow!(
+            "{reason}; see the logs in {}",
+            logs.display()
+        ))),
+        None => Ok(()),
+    }
+}
