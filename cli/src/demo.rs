@@ -241,7 +241,6 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .with_context(|| format!("creating {}", logs.display()))
         .map_err(CliError::failure)?;
     let hub_port = free_port()?;
-    let planner_port = free_port()?;
     let hub = format!("tcp/127.0.0.1:{hub_port}");
     let sightline = std::env::current_exe()
         .context("locating the sightline binary")
@@ -273,7 +272,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .block_on(observer.open(&Default::default()))
         .map_err(CliError::failure)?;
     let spoke = |extra: &[&str]| -> Vec<String> {
-        let mut v: Vec<String> = vec!["-e".into(), hub.clone()];
+        // Every child is a client of the demo's router: clients need no listening port
+        // and reach each other through it.
+        let mut v: Vec<String> = vec!["-m".into(), "client".into(), "-e".into(), hub.clone()];
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
@@ -297,6 +298,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
             "0".into(),
             "--json".into(),
             sim_json.display().to_string(),
+            "-m".into(),
+            "client".into(),
             "-e".into(),
             hub.clone(),
         ],
@@ -321,11 +324,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
             &logs,
         )?);
     }
-    let planner_listen = format!("tcp/127.0.0.1:{planner_port}");
     processes.push(Process::spawn(
         "planner-service",
         &dir.join("planner-service"),
-        &spoke(&["-l", &planner_listen, "--u", &args.u]),
+        &spoke(&["--u", &args.u]),
         &logs,
     )?);
 
