@@ -96,9 +96,15 @@ impl Backend for SimulatedBackend {
     /// target of `q − v·dt` means "no error, move at `v`"; its own limits still apply.
     fn write(&mut self, setpoint: &SetPoint, dt_s: f64) -> Result<(), BackendError> {
         let q = self.arm.positions();
-        for j in 0..self.names.len() {
-            self.velocity[j] = (setpoint.positions[j] - q[j]) / dt_s;
-            self.hold_at[j] = q[j] - self.velocity[j] * dt_s;
+        for (((hold, velocity), target), now) in self
+            .hold_at
+            .iter_mut()
+            .zip(&mut self.velocity)
+            .zip(&setpoint.positions)
+            .zip(q)
+        {
+            *velocity = (target - now) / dt_s;
+            *hold = now - *velocity * dt_s;
         }
         self.arm
             .command(&self.hold_at, Some(&self.velocity))

@@ -361,6 +361,35 @@ mod tests {
         }
     }
 
+    /// A reference that is the line through `positions` at t = 0, without a blend.
+    fn line(positions: [f64; 2], velocities: [f64; 2], until_s: f64) -> Reference {
+        Reference {
+            positions: positions.to_vec(),
+            velocities: velocities.to_vec(),
+            at_s: 0.0,
+            until_s,
+            closing_time_s: 0.0,
+            blend: None,
+        }
+    }
+
+    /// Follows `reference` for `ticks` ticks from `t`, checking every tick; the time after.
+    fn follow_checked(
+        sp: &mut SetPoint,
+        reference: &Reference,
+        l: &[JointLimits],
+        mut t: f64,
+        ticks: usize,
+    ) -> f64 {
+        for _ in 0..ticks {
+            let before = sp.clone();
+            sp.follow(reference, l, t, DT);
+            t += DT;
+            assert_within(&before, sp, l);
+        }
+        t
+    }
+
     #[test]
     fn a_finite_difference_reference_is_followed_exactly() {
         let l = limits();
@@ -492,21 +521,7 @@ mod tests {
     fn a_step_is_taken_within_the_limits_and_settles() {
         let l = limits();
         let mut sp = SetPoint::at_rest(&[0.0, 0.0]);
-        let reference = Reference {
-            positions: vec![0.9, -1.9],
-            velocities: vec![0.0, 0.0],
-            at_s: 0.0,
-            until_s: 0.0,
-            closing_time_s: 0.0,
-            blend: None,
-        };
-        let mut t = 0.0;
-        for _ in 0..3000 {
-            let before = sp.clone();
-            sp.follow(&reference, &l, t, DT);
-            t += DT;
-            assert_within(&before, &sp, &l);
-        }
+        follow_checked(&mut sp, &line([0.9, -1.9], [0.0, 0.0], 0.0), &l, 0.0, 3000);
         assert!((sp.positions[0] - 0.9).abs() < 1e-12, "{:?}", sp.positions);
         assert!((sp.positions[1] + 1.9).abs() < 1e-12, "{:?}", sp.positions);
         assert_eq!(sp.velocities, vec![0.0, 0.0]);
@@ -516,21 +531,13 @@ mod tests {
     fn a_reference_beyond_a_position_limit_stops_at_the_limit_smoothly() {
         let l = limits();
         let mut sp = SetPoint::at_rest(&[0.0, 0.0]);
-        let reference = Reference {
-            positions: vec![0.0, 0.0],
-            velocities: vec![1.5, -0.5],
-            at_s: 0.0,
-            until_s: 100.0,
-            closing_time_s: 0.0,
-            blend: None,
-        };
-        let mut t = 0.0;
-        for _ in 0..2000 {
-            let before = sp.clone();
-            sp.follow(&reference, &l, t, DT);
-            t += DT;
-            assert_within(&before, &sp, &l);
-        }
+        follow_checked(
+            &mut sp,
+            &line([0.0, 0.0], [1.5, -0.5], 100.0),
+            &l,
+            0.0,
+            2000,
+        );
         assert!((sp.positions[0] - 1.0).abs() < 1e-9, "{:?}", sp.positions);
         assert!((sp.positions[1] + 2.0).abs() < 1e-9, "{:?}", sp.positions);
     }
@@ -566,19 +573,7 @@ mod tests {
         let l = limits();
         // Heading for the limit as fast as the set point would ever let it.
         let mut sp = SetPoint::at_rest(&[0.0, 0.0]);
-        let push = Reference {
-            positions: vec![5.0, 5.0],
-            velocities: vec![0.0, 0.0],
-            at_s: 0.0,
-            until_s: 0.0,
-            closing_time_s: 0.0,
-            blend: None,
-        };
-        let mut t = 0.0;
-        for _ in 0..150 {
-            sp.follow(&push, &l, t, DT);
-            t += DT;
-        }
+        follow_checked(&mut sp, &line([5.0, 5.0], [0.0, 0.0], 0.0), &l, 0.0, 150);
         while !sp.brake(&l, DT) {}
         assert!(sp.positions[0] <= 1.0 && sp.positions[1] <= 2.0);
     }
@@ -590,14 +585,7 @@ mod tests {
             positions: vec![1.05, 0.0],
             velocities: vec![1.6, 0.0],
         };
-        let reference = Reference {
-            positions: vec![0.5, 0.0],
-            velocities: vec![0.0, 0.0],
-            at_s: 0.0,
-            until_s: 0.0,
-            closing_time_s: 0.0,
-            blend: None,
-        };
+        let reference = line([0.5, 0.0], [0.0, 0.0], 0.0);
         let mut t = 0.0;
         // Braking from 1.6 rad/s at 10 rad/s² takes it 0.128 rad further out, no more.
         let furthest = 1.05 + 1.6 * 1.6 / 20.0 + 1.6 * DT;

@@ -86,6 +86,25 @@ impl Rig {
         Ok(s)
     }
 
+    /// Starts a streamer and waits until the bridge runs and, `after` that, the arm moves
+    /// faster than `speed` (rad/s).
+    async fn start_moving(
+        &self,
+        planner_id: &str,
+        amplitude_rad: f64,
+        after: Duration,
+        speed: f64,
+    ) -> anyhow::Result<Service> {
+        let planner = self.streamer(planner_id, amplitude_rad)?;
+        let running = self.wait_mode(BridgeMode::Running, None).await?;
+        self.states
+            .wait_for("the arm at speed", WAIT, Some(running.at + after), |s| {
+                max_speed(s) > speed
+            })
+            .await?;
+        Ok(planner)
+    }
+
     fn latest(&self) -> anyhow::Result<JointState> {
         self.states
             .latest()
@@ -193,16 +212,9 @@ async fn killing_the_commanding_process_stops_the_arm_within_watchdog_and_brakin
 -> anyhow::Result<()> {
     let config = bridge_config();
     let rig = Rig::start("kill", &[]).await?;
-    let mut planner = rig.streamer("planner", 0.6)?;
-    let running = rig.wait_mode(BridgeMode::Running, None).await?;
     // Let it move for a while, then kill the planner while the arm is at speed.
-    rig.states
-        .wait_for(
-            "the arm at speed",
-            WAIT,
-            Some(running.at + Duration::from_millis(500)),
-            |s| max_speed(s) > 0.4,
-        )
+    let mut planner = rig
+        .start_moving("planner", 0.6, Duration::from_millis(500), 0.4)
         .await?;
     planner.kill()?;
     let killed_at = Instant::now();
@@ -484,19 +496,17 @@ async fn the_bridge_comes_up_stopped_and_moves_only_on_fresh_commands_from_the_m
     Ok(())
 }
 
+/// The planner is SIGKILLed at speed and a new process with the same planner id starts at
+/// once, its sequence numbers from 0. On loopback it is back within tens of milliseconds,
+/// before the watchdog fires, so this exercises the ordering rule (its commands are accepted
+/// by their later stamps) and the set point's blend from motion into the new commands; the
+/// resume from `Stopped` is covered by the test above.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restarted_planner_same_id_seq_from_zero_resumes_without_a_jump() -> anyhow::Result<()> {
     let config = bridge_config();
     let rig = Rig::start("restart", &[]).await?;
-    let mut planner = rig.streamer("planner", 0.6)?;
-    let running = rig.wait_mode(BridgeMode::Running, None).await?;
-    rig.states
-        .wait_for(
-            "the arm at speed",
-            WAIT,
-            Some(running.at + Duration::from_millis(400)),
-            |s| max_speed(s) > 0.3,
-        )
+    let mut planner = rig
+        .start_moving("planner", 0.6, Duration::from_millis(400), 0.3)
         .await?;
     let before = rig.latest()?;
     ensure!(
