@@ -23,6 +23,7 @@
 #   edge-camera   edge-camera + probe
 #   planner       planner-service + probe
 #   robot-bridge  robot-bridge + probe
+#   impaired-link the compose tests' latency relay, when its binary was built (test only)
 # The probe lives at /usr/local/bin/sightline-probe in every image (the health check).
 set -euo pipefail
 
@@ -148,3 +149,7 @@ build_image sim '["/usr/local/bin/sightline"]' '["sim-node"]' sightline sightlin
 build_image edge-camera '["/usr/local/bin/edge-camera"]' '[]' edge-camera sightline-probe
 build_image planner '["/usr/local/bin/planner-service"]' '[]' planner-service sightline-probe
 build_image robot-bridge '["/usr/local/bin/robot-bridge"]' '[]' robot-bridge sightline-probe
+# Test only: the impairable link of the compose tests (compose/test/impaired-link.yml).
+if [ -x "$bin_dir/impaired-link" ]; then
+  build_image impaired-link '["/usr/local/bin/impaired-link"]' '[]' impaired-link
+fi

@@ -1,0 +1,899 @@
+//! System tests of the docker compose deployment (`compose/`): the images are built from the
+//! binaries `cargo test` built (`compose/build-images.sh --profile dev`), the compose projects
+//! are brought up under unique names, and the test watches the deployment over Zenoh from
+//! the host, as a client of the robot side's router (`robot-router`), on its container
+//! address. Faults are made with the Docker CLI: `docker kill`, `docker network
+//! disconnect`, and an impaired link between the robot PC and the workstation.
+//!
+//! Every project is taken down (`docker-compose down -v`) when its test ends, passed or
+//! failed, and projects left by a test process that died are removed at the next start.
+//! Docker and docker-compose are required: without them the tests fail and say so.
+//!
+//! The cameras render at 320×240 (a copy of the paper's scenario with the image size changed)
+//! and the planner runs `F_track + F_occl + F_col`, as in `closed_loop.rs`, so that the
+//! debug-built services fit a 2-core machine. The tests take the machine in turn.
+
+#![allow(clippy::unwrap_used)] // test helpers: a failure is a failed test
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow, bail, ensure};
+use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
+use sightline_system_tests::{Received, Recorder, target_dir, unique_prefix, within};
+use sightline_transport::zenoh::Session;
+use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs};
+
+/// One deployment at a time: each is seven containers on a 2-core machine.
+static DOCKER: Mutex<()> = Mutex::new(());
+
+/// The tag of the images the tests build.
+const TAG: &str = "systest";
+const ROBOT: &str = "iiwa";
+/// Project names: `sltest<pid>x<n>`, so a later run can tell which are orphans.
+const PROJECT_PREFIX: &str = "sltest";
+
+fn compose_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../compose")
+}
+
+/// Runs a command to completion within `timeout`; its stdout on success, an error with its
+/// output otherwise.
+fn run(what: &str, command: &mut Command, timeout: Duration) -> anyhow::Result<String> {
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("starting {what}"))?;
+    let mut out = child.stdout.take().context("stdout")?;
+    let mut err = child.stderr.take().context("stderr")?;
+    let out_reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out.read_to_string(&mut s);
+        s
+    });
+    let err_reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let deadline = Instant::now() + timeout;
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!("{what} did not finish within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let stdout = out_reader.join().unwrap_or_default();
+    let stderr = err_reader.join().unwrap_or_default();
+    ensure!(
+        status.success(),
+        "{what} failed ({status}):\n{stderr}\n{stdout}"
+    );
+    Ok(stdout)
+}
+
+fn docker(args: &[&str], timeout: Duration) -> anyhow::Result<String> {
+    run(
+        &format!("docker {}", args.join(" ")),
+        Command::new("docker").args(args),
+        timeout,
+    )
+}
+
+/// Fails with a clear message when Docker or docker-compose is missing.
+fn require_docker() {
+    let engine = docker(
+        &["version", "--format", "{{.Server.Version}}"],
+        Duration::from_secs(30),
+    );
+    let compose = run(
+        "docker-compose version",
+        Command::new("docker-compose").arg("version"),
+        Duration::from_secs(30),
+    );
+    if let Err(e) = engine.and(compose) {
+        panic!(
+            "the compose system tests need a running Docker engine and docker-compose \
+             (CI has both; `apt-get install docker.io docker-compose`): {e:#}"
+        );
+    }
+}
+
+/// Takes down projects left by test processes that no longer run.
+fn remove_orphans() {
+    let Ok(listing) = docker(
+        &[
+            "ps",
+            "-a",
+            "--filter",
+            "label=com.docker.compose.project",
+            "--format",
+            "{{.Label \"com.docker.compose.project\"}}",
+        ],
+        Duration::from_secs(30),
+    ) else {
+        return;
+    };
+    let mut projects: Vec<&str> = listing
+        .lines()
+        .filter(|p| p.starts_with(PROJECT_PREFIX))
+        .collect();
+    projects.sort_unstable();
+    projects.dedup();
+    for project in projects {
+        let pid = project
+            .trim_start_matches(PROJECT_PREFIX)
+            .split('x')
+            .next()
+            .unwrap_or("");
+        if !pid.is_empty() && !Path::new(&format!("/proc/{pid}")).exists() {
+            eprintln!("compose: removing {project}, left by a test process that died");
+            remove_project(project);
+        }
+    }
+}
+
+/// Removes a project's containers, networks and volumes by its label (no compose file needed).
+fn remove_project(project: &str) {
+    let filter = format!("label=com.docker.compose.project={project}");
+    let t = Duration::from_secs(60);
+    for (kind, list) in [
+        ("container", vec!["ps", "-aq", "--filter", &filter]),
+        ("network", vec!["network", "ls", "-q", "--filter", &filter]),
+        ("volume", vec!["volume", "ls", "-q", "--filter", &filter]),
+    ] {
+        let ids = docker(&list, t).unwrap_or_default();
+        let ids: Vec<&str> = ids.split_whitespace().collect();
+        if ids.is_empty() {
+            continue;
+        }
+        let mut args = match kind {
+            "container" => vec!["rm", "-f", "-v"],
+            "network" => vec!["network", "rm"],
+            _ => vec!["volume", "rm", "-f"],
+        };
+        args.extend(ids);
+        let _ = docker(&args, t);
+    }
+}
+
+/// The images: built once per test process from the dev binaries beside the tests.
+struct Images {
+    /// (image, bytes)
+    sizes: Vec<(String, u64)>,
+}
+
+const IMAGE_NAMES: [&str; 5] = ["router", "sim", "edge-camera", "planner", "robot-bridge"];
+
+fn image_id(image: &str) -> Option<String> {
+    docker(
+        &["image", "inspect", "--format", "{{.Id}}", image],
+        Duration::from_secs(30),
+    )
+    .ok()
+    .map(|s| s.trim().to_owned())
+}
+
+fn images() -> &'static Images {
+    static IMAGES: OnceLock<Result<Images, String>> = OnceLock::new();
+    let built = IMAGES.get_or_init(|| {
+        (|| -> anyhow::Result<Images> {
+            let old: Vec<Option<String>> = IMAGE_NAMES
+                .iter()
+                .map(|n| image_id(&format!("sightline/{n}:{TAG}")))
+                .collect();
+            let bin_dir = target_dir()?;
+            let started = Instant::now();
+            let out = run(
+                "compose/build-images.sh",
+                Command::new("bash")
+                    .arg(compose_dir().join("build-images.sh"))
+                    .args(["--profile", "dev", "--tag", TAG, "--bin-dir"])
+                    .arg(&bin_dir),
+                Duration::from_secs(300),
+            )?;
+            eprintln!(
+                "compose: images built in {:.1} s\n{out}",
+                started.elapsed().as_secs_f64()
+            );
+            // The images these replaced, unless something still uses them.
+            for (name, old) in IMAGE_NAMES.iter().zip(old) {
+                if let Some(old) = old
+                    && image_id(&format!("sightline/{name}:{TAG}")).as_deref() != Some(&old)
+                {
+                    let _ = docker(&["rmi", &old], Duration::from_secs(30));
+                }
+            }
+            let mut sizes = Vec::new();
+            for name in IMAGE_NAMES {
+                let image = format!("sightline/{name}:{TAG}");
+                let size = docker(
+                    &["image", "inspect", "--format", "{{.Size}}", &image],
+                    Duration::from_secs(30),
+                )?;
+                sizes.push((image, size.trim().parse()?));
+            }
+            Ok(Images { sizes })
+        })()
+        .map_err(|e| format!("{e:#}"))
+    });
+    match built {
+        Ok(images) => images,
+        Err(e) => panic!("building the images failed: {e}"),
+    }
+}
+
+/// The paper's scenario at 320×240, in `dir`.
+fn small_scenario(dir: &Path) -> anyhow::Result<PathBuf> {
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
+    let text =
+        std::fs::read_to_string(&paper).with_context(|| format!("reading {}", paper.display()))?;
+    ensure!(
+        text.matches("width_px = 640").count() == 2,
+        "the scenario's cameras changed size"
+    );
+    let text = text
+        .replace("width_px = 640", "width_px = 320")
+        .replace("height_px = 480", "height_px = 240");
+    let path = dir.join("scenario-320x240.toml");
+    std::fs::write(&path, text)?;
+    Ok(path)
+}
+
+/// One compose project, taken down when dropped.
+struct Project {
+    name: String,
+    files: Vec<PathBuf>,
+    env: Vec<(String, String)>,
+}
+
+impl Project {
+    fn new(files: &[&str], env: &[(&str, String)]) -> Self {
+        static NEXT: AtomicU64 = AtomicU64::new(0);
+        let name = format!(
+            "{PROJECT_PREFIX}{}x{}",
+            std::process::id(),
+            NEXT.fetch_add(1, Ordering::Relaxed)
+        );
+        Self {
+            name,
+            files: files.iter().map(|f| compose_dir().join(f)).collect(),
+            env: env
+                .iter()
+                .map(|(k, v)| ((*k).to_owned(), v.clone()))
+                .collect(),
+        }
+    }
+
+    fn compose(&self) -> Command {
+        let mut command = Command::new("docker-compose");
+        command.current_dir(compose_dir()).arg("-p").arg(&self.name);
+        for file in &self.files {
+            command.arg("-f").arg(file);
+        }
+        command.env("SIGHTLINE_TAG", TAG);
+        for (k, v) in &self.env {
+            command.env(k, v);
+        }
+        command
+    }
+
+    fn run(&self, args: &[&str], timeout: Duration) -> anyhow::Result<String> {
+        run(
+            &format!("docker-compose -p {} {}", self.name, args.join(" ")),
+            self.compose().args(args),
+            timeout,
+        )
+    }
+
+    fn up(&self) -> anyhow::Result<()> {
+        self.run(&["up", "-d", "--no-build"], Duration::from_secs(180))
+            .map(|_| ())
+    }
+
+    /// The container of `service`.
+    fn container(&self, service: &str) -> anyhow::Result<String> {
+        let id = self.run(&["ps", "-q", service], Duration::from_secs(30))?;
+        let id = id.trim();
+        ensure!(!id.is_empty(), "{}: no container for {service}", self.name);
+        Ok(id.to_owned())
+    }
+
+    /// The address of `service` on the project's `network`.
+    fn address(&self, service: &str, network: &str) -> anyhow::Result<String> {
+        let id = self.container(service)?;
+        let format = format!(
+            "{{{{with index .NetworkSettings.Networks \"{}_{network}\"}}}}{{{{.IPAddress}}}}{{{{end}}}}",
+            self.name
+        );
+        let ip = docker(
+            &["inspect", "--format", &format, &id],
+            Duration::from_secs(30),
+        )?;
+        let ip = ip.trim();
+        ensure!(
+            !ip.is_empty(),
+            "{service} has no address on {}_{network}",
+            self.name
+        );
+        Ok(ip.to_owned())
+    }
+
+    fn network(&self, network: &str) -> String {
+        format!("{}_{network}", self.name)
+    }
+
+    /// The last lines of a service's log (stdout and stderr), for failure messages.
+    fn logs(&self, service: &str, lines: usize) -> String {
+        self.run(
+            &["logs", "--no-color", "--tail", &lines.to_string(), service],
+            Duration::from_secs(30),
+        )
+        .unwrap_or_else(|e| format!("(no logs: {e})"))
+    }
+
+    fn kill(&self, service: &str) -> anyhow::Result<()> {
+        docker(
+            &["kill", &self.container(service)?],
+            Duration::from_secs(30),
+        )
+        .map(|_| ())
+    }
+
+    fn start(&self, service: &str) -> anyhow::Result<()> {
+        docker(
+            &["start", &self.container(service)?],
+            Duration::from_secs(60),
+        )
+        .map(|_| ())
+    }
+
+    /// The host PID of a service's main process (for entering its network namespace).
+    fn pid(&self, service: &str) -> anyhow::Result<u32> {
+        let pid = docker(
+            &[
+                "inspect",
+                "--format",
+                "{{.State.Pid}}",
+                &self.container(service)?,
+            ],
+            Duration::from_secs(30),
+        )?;
+        Ok(pid.trim().parse()?)
+    }
+}
+
+impl Drop for Project {
+    fn drop(&mut self) {
+        let down = self.run(
+            &["down", "-v", "--remove-orphans", "-t", "2"],
+            Duration::from_secs(120),
+        );
+        if let Err(e) = down {
+            eprintln!("compose: down failed ({e:#}); removing by label");
+        }
+        remove_project(&self.name);
+    }
+}
+
+/// The test's view of a deployment: a Zenoh client of one of its routers.
+struct Observer {
+    states: Recorder<JointState>,
+    statuses: Recorder<PlannerStatus>,
+    commands: Recorder<JointCommand>,
+    session: Session,
+}
+
+impl Observer {
+    async fn connect(
+        endpoint: &str,
+        prefix: &str,
+        config: Option<PathBuf>,
+    ) -> anyhow::Result<Self> {
+        let args = ZenohArgs {
+            mode: Some(Mode::Client),
+            connect: vec![endpoint.to_owned()],
+            config,
+            ..Default::default()
+        };
+        let session = within(
+            "the observer's session",
+            Duration::from_secs(30),
+            args.open(&DefaultEndpoints::default()),
+        )
+        .await??;
+        let keys = Keys::new(prefix)?;
+        let states = Recorder::start(&session, keys.robot_state(ROBOT)?).await?;
+        let statuses = Recorder::start(&session, keys.all_planner_status()).await?;
+        let commands = Recorder::start(&session, keys.robot_command(ROBOT)?).await?;
+        Ok(Self {
+            states,
+            statuses,
+            commands,
+            session,
+        })
+    }
+
+    async fn close(self) {
+        let Self {
+            states,
+            statuses,
+            commands,
+            session,
+        } = self;
+        drop((states, statuses, commands));
+        let _ = session.close().await;
+    }
+
+    /// Waits for a bridge state in `mode` received after `since`.
+    async fn wait_mode(
+        &self,
+        what: &str,
+        mode: BridgeMode,
+        since: Instant,
+        timeout: Duration,
+    ) -> anyhow::Result<Received<JointState>> {
+        self.states
+            .wait_for(what, timeout, Some(since), |s| s.mode == mode)
+            .await
+    }
+
+    /// Planner steps received in `[from, to)`.
+    fn steps(&self, from: Instant, to: Instant) -> Vec<Received<PlannerStatus>> {
+        self.statuses
+            .snapshot()
+            .into_iter()
+            .filter(|s| s.at >= from && s.at < to)
+            .collect()
+    }
+
+    fn states_between(&self, from: Instant, to: Instant) -> Vec<Received<JointState>> {
+        self.states
+            .snapshot()
+            .into_iter()
+            .filter(|s| s.at >= from && s.at < to)
+            .collect()
+    }
+}
+
+/// The share of planner steps that saw the target in a window of `seconds` from now, and
+/// the number of steps.
+async fn track_window(observer: &Observer, seconds: f64) -> (f64, usize) {
+    let from = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let steps = observer.steps(from, Instant::now());
+    let seen = steps.iter().filter(|s| s.message.target_seen).count();
+    (seen as f64 / steps.len().max(1) as f64, steps.len())
+}
+
+/// Joint positions between consecutive states never jump faster than the fastest joint can
+/// move (2.4 rad/s for the iiwa) plus a margin for the states' timing.
+fn assert_no_jump(what: &str, states: &[Received<JointState>]) {
+    for pair in states.windows(2) {
+        let (a, b) = (&pair[0].message, &pair[1].message);
+        let dt_s = ((b.header.stamp_ns - a.header.stamp_ns) as f64 * 1e-9).max(1e-3);
+        for (i, (qa, qb)) in a.positions.iter().zip(&b.positions).enumerate() {
+            let speed = (qb - qa).abs() / dt_s;
+            assert!(
+                speed <= 2.5,
+                "{what}: joint {i} jumped at {speed:.2} rad/s between two states"
+            );
+        }
+    }
+}
+
+/// Commands the bridge accepted after their `valid_until`: for each state that first
+/// reports a new `last_command_seq`, the command was accepted after the previous state's
+/// stamp; if that stamp is already past the command's `valid_until`, the bridge executed a
+/// stale command. Only commands the observer also received are judged.
+fn stale_accepts(states: &[Received<JointState>], commands: &[Received<JointCommand>]) -> usize {
+    let mut stale = 0;
+    for pair in states.windows(2) {
+        let (a, b) = (&pair[0].message, &pair[1].message);
+        if b.commands_accepted == a.commands_accepted || b.last_command_seq == a.last_command_seq {
+            continue;
+        }
+        if let Some(command) = commands
+            .iter()
+            .rev()
+            .find(|c| c.message.header.seq == b.last_command_seq)
+            && a.header.stamp_ns > command.message.valid_until_ns
+        {
+            stale += 1;
+        }
+    }
+    stale
+}
+
+fn mb(bytes: u64) -> f64 {
+    bytes as f64 / 1e6
+}
+
+/// The one-host deployment under test: `docker-compose.yml`, with the link between the robot
+/// PC and the workstation through an impairable relay (`test/impaired-link.yml`).
+struct OneHost {
+    project: Project,
+    prefix: String,
+    observer: Observer,
+    up_at: Instant,
+}
+
+impl OneHost {
+    async fn start(test: &str, dir: &Path, files: &[&str]) -> anyhow::Result<Self> {
+        let scenario = small_scenario(dir)?;
+        let prefix = unique_prefix(test);
+        let project = Project::new(
+            files,
+            &[
+                ("SIGHTLINE_PREFIX", prefix.clone()),
+                ("SIGHTLINE_CASE", "s1-0".into()),
+                ("SIGHTLINE_PLANNER_U", "track_occl_col".into()),
+                ("SIGHTLINE_SCENARIO", scenario.display().to_string()),
+            ],
+        );
+        let up_at = Instant::now();
+        project.up()?;
+        eprintln!(
+            "compose: {} up -d returned after {:.1} s",
+            project.name,
+            up_at.elapsed().as_secs_f64()
+        );
+        let robot_router = project.address("robot-router", "robot")?;
+        let observer = Observer::connect(&format!("tcp/{robot_router}:7447"), &prefix, None)
+            .await
+            .with_context(|| format!("observing {}", project.name))?;
+        Ok(Self {
+            project,
+            prefix,
+            observer,
+            up_at,
+        })
+    }
+
+    fn logs(&self) -> String {
+        ["planner", "robot-bridge", "sim", "robot-router"]
+            .iter()
+            .map(|s| format!("--- {s} ---\n{}", self.project.logs(s, 15)))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+fn scratch_dir(test: &str) -> anyhow::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("sightline-compose-{test}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_host_compose_tracks_and_survives_container_faults() {
+    let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
+    require_docker();
+    remove_orphans();
+    let images = images();
+    for (image, size) in &images.sizes {
+        eprintln!("compose: image {image}: {:.1} MB", mb(*size));
+    }
+    let dir = scratch_dir("one-host").unwrap();
+    let host = OneHost::start(
+        "one-host",
+        &dir,
+        &["docker-compose.yml", "test/impaired-link.yml"],
+    )
+    .await
+    .unwrap();
+    let o = &host.observer;
+    let fail = |e: anyhow::Error| -> ! { panic!("{e:#}\n{}", host.logs()) };
+
+    // Cold start: up until the bridge has accepted its first command.
+    let first = o
+        .states
+        .wait_for(
+            "the first accepted command",
+            Duration::from_secs(120),
+            None,
+            |s| s.commands_accepted > 0,
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    let cold = first.at.duration_since(host.up_at);
+    eprintln!(
+        "compose fault test: cold start (up until the first command reached the bridge): {:.1} s",
+        cold.as_secs_f64()
+    );
+
+    // Tracking.
+    let (seen, steps) = track_window(o, 5.0).await;
+    eprintln!(
+        "compose: tracking: target seen in {:.0}% of {steps} planner steps over 5 s",
+        100.0 * seen
+    );
+    assert!(
+        steps >= 40,
+        "only {steps} planner steps in 5 s\n{}",
+        host.logs()
+    );
+    assert!(
+        seen > 0.8,
+        "target seen in {seen:.2} of steps\n{}",
+        host.logs()
+    );
+    ensure_running(o, &host).await;
+
+    // Fault 1: docker kill the planner.
+    host.project.kill("planner").unwrap_or_else(|e| fail(e));
+    let killed = Instant::now();
+    let stopped = o
+        .wait_mode(
+            "the bridge stopped",
+            BridgeMode::Stopped,
+            killed,
+            Duration::from_secs(5),
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    let took = stopped.at.duration_since(killed);
+    eprintln!(
+        "compose fault: planner killed: bridge Stopped after {:.0} ms ({})",
+        took.as_secs_f64() * 1e3,
+        stopped.message.fault_reason
+    );
+    assert!(
+        took < Duration::from_millis(1500),
+        "stopped {took:?} after the planner died"
+    );
+    host.project.start("planner").unwrap_or_else(|e| fail(e));
+    let restarted = Instant::now();
+    let resumed = o
+        .wait_mode(
+            "the arm running again",
+            BridgeMode::Running,
+            restarted,
+            Duration::from_secs(60),
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    eprintln!(
+        "compose fault: planner restarted: bridge Running {:.1} s after docker start",
+        resumed.at.duration_since(restarted).as_secs_f64()
+    );
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert_no_jump("planner restart", &o.states_between(killed, Instant::now()));
+
+    // Fault 2: docker kill the external camera.
+    o.statuses
+        .wait_for(
+            "two frames fused",
+            Duration::from_secs(30),
+            Some(restarted),
+            |s| s.frames_fused >= 2,
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    host.project
+        .kill("camera-external")
+        .unwrap_or_else(|e| fail(e));
+    let settled = Instant::now() + Duration::from_millis(500);
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let after = o.steps(settled, Instant::now());
+    let one = after.iter().filter(|s| s.message.frames_fused == 1).count();
+    let two = after.iter().filter(|s| s.message.frames_fused >= 2).count();
+    let commands_after = o
+        .commands
+        .snapshot()
+        .iter()
+        .filter(|c| c.at >= settled)
+        .count();
+    let seen = after.iter().filter(|s| s.message.target_seen).count();
+    eprintln!(
+        "compose fault: external camera killed: {} steps in 2.5 s, {one} fused the wrist frame \
+         alone, {two} fused two, target seen in {seen}, {commands_after} commands",
+        after.len()
+    );
+    assert!(
+        after.len() >= 20,
+        "the planner stalled after a camera died\n{}",
+        host.logs()
+    );
+    assert_eq!(two, 0, "two frames fused after a camera died");
+    assert!(
+        one * 2 >= after.len(),
+        "only {one} of {} steps fused the wrist frame",
+        after.len()
+    );
+    assert!(
+        commands_after > 0,
+        "no command after the camera died\n{}",
+        host.logs()
+    );
+    host.project
+        .start("camera-external")
+        .unwrap_or_else(|e| fail(e));
+    let camera_back = Instant::now();
+    o.statuses
+        .wait_for(
+            "two frames fused again",
+            Duration::from_secs(30),
+            Some(camera_back),
+            |s| s.frames_fused >= 2,
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    eprintln!(
+        "compose fault: external camera restarted: fused again after {:.1} s",
+        camera_back.elapsed().as_secs_f64()
+    );
+
+    // Fault 3: the robot PC loses the workstation's network.
+    ensure_running(o, &host).await;
+    let network = host.project.network("workstation");
+    let robot_router = host.project.container("robot-router").unwrap();
+    docker(
+        &["network", "disconnect", &network, &robot_router],
+        Duration::from_secs(30),
+    )
+    .unwrap_or_else(|e| fail(e));
+    let cut = Instant::now();
+    let stopped = o
+        .wait_mode(
+            "the bridge stopped",
+            BridgeMode::Stopped,
+            cut,
+            Duration::from_secs(5),
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    eprintln!(
+        "compose fault: network disconnected: bridge Stopped after {:.0} ms ({})",
+        stopped.at.duration_since(cut).as_secs_f64() * 1e3,
+        stopped.message.fault_reason
+    );
+    assert!(stopped.at.duration_since(cut) < Duration::from_millis(1500));
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let held = o.states_between(stopped.at, Instant::now());
+    assert!(
+        held.iter().all(|s| s.message.mode == BridgeMode::Stopped),
+        "the arm moved while the network was down"
+    );
+    docker(
+        &["network", "connect", &network, &robot_router],
+        Duration::from_secs(30),
+    )
+    .unwrap_or_else(|e| fail(e));
+    let joined = Instant::now();
+    let resumed = o
+        .wait_mode(
+            "the arm running again",
+            BridgeMode::Running,
+            joined,
+            Duration::from_secs(60),
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    eprintln!(
+        "compose fault: network reconnected: bridge Running {:.1} s later",
+        resumed.at.duration_since(joined).as_secs_f64()
+    );
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert_no_jump("network return", &o.states_between(cut, Instant::now()));
+
+    // Fault 4: 100 ms more latency each way and 5% packet loss on the robot PC's link.
+    ensure_running(o, &host).await;
+    let link = host.project.container("link").unwrap();
+    let link_pid = host.project.pid("link").unwrap_or_else(|e| fail(e));
+    let loss = |op: &str| -> anyhow::Result<()> {
+        let pid = link_pid.to_string();
+        run(
+            "iptables in the link's network namespace",
+            Command::new("nsenter").args([
+                "-t",
+                &pid,
+                "-n",
+                "iptables",
+                op,
+                "INPUT",
+                "-m",
+                "statistic",
+                "--mode",
+                "random",
+                "--probability",
+                "0.05",
+                "-j",
+                "DROP",
+            ]),
+            Duration::from_secs(30),
+        )
+        .map(|_| ())
+    };
+    let before = o.states.latest().unwrap().message;
+    docker(&["kill", "-s", "USR1", &link], Duration::from_secs(30)).unwrap_or_else(|e| fail(e));
+    loss("-A").unwrap_or_else(|e| fail(e));
+    let impaired = Instant::now();
+    let (seen, steps) = track_window(o, 8.0).await;
+    let window_end = Instant::now();
+    loss("-D").unwrap_or_else(|e| fail(e));
+    docker(&["kill", "-s", "USR2", &link], Duration::from_secs(30)).unwrap_or_else(|e| fail(e));
+    let healed = Instant::now();
+    let states = o.states_between(impaired, window_end);
+    let commands = o.commands.snapshot();
+    let stale = stale_accepts(&states, &commands);
+    let last = states
+        .last()
+        .map(|s| s.message.clone())
+        .unwrap_or(before.clone());
+    let running = states
+        .iter()
+        .filter(|s| s.message.mode == BridgeMode::Running)
+        .count();
+    let faulted = states.iter().any(|s| s.message.mode == BridgeMode::Fault);
+    eprintln!(
+        "compose fault: +100 ms and 5% loss for 8 s: {steps} planner steps, target seen in \
+         {:.0}%, bridge accepted {} and dropped {} commands, Running in {running} of {} \
+         states, stale commands executed: {stale}",
+        100.0 * seen,
+        last.commands_accepted - before.commands_accepted,
+        last.commands_dropped - before.commands_dropped,
+        states.len()
+    );
+    assert_eq!(
+        stale,
+        0,
+        "the bridge executed a stale command\n{}",
+        host.logs()
+    );
+    assert!(
+        !faulted,
+        "the bridge faulted on a slow link\n{}",
+        host.logs()
+    );
+    assert!(
+        steps >= 40,
+        "the planner stalled on a slow link\n{}",
+        host.logs()
+    );
+    assert!(!states.is_empty(), "no joint state during the impairment");
+    assert_no_jump("slow link", &states);
+    let resumed = o
+        .wait_mode(
+            "the arm running after the link healed",
+            BridgeMode::Running,
+            healed,
+            Duration::from_secs(60),
+        )
+        .await
+        .unwrap_or_else(|e| fail(e));
+    eprintln!(
+        "compose fault: link healed: bridge Running {:.1} s later",
+        resumed.at.duration_since(healed).as_secs_f64()
+    );
+
+    host.observer.close().await;
+    drop(host.project);
+}
+
+/// Waits for the bridge to be running (and says why not).
+async fn ensure_running(o: &Observer, host: &OneHost) {
+    let since = Instant::now();
+    if let Err(e) = o
+        .wait_mode(
+            "the arm running",
+            BridgeMode::Running,
+            since,
+            Duration::from_secs(30),
+        )
+        .await
+    {
+        panic!("{e:#}\n{}", host.logs());
+    }
+}
