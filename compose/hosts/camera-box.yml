@@ -1,0 +1,61 @@
+# The camera box of the three-host split: the two edge cameras and, standing in for the
+# physical world they see, the simulator. Each is a Zenoh client of the workstation's
+# router at SIGHTLINE_WORKSTATION_ENDPOINT. See compose/README.md.
+#   SIGHTLINE_WORKSTATION_ENDPOINT=tcp/192.168.1.20:7447 \
+#     docker-compose -p sightline-cameras -f compose/hosts/camera-box.yml up -d
+version: "2.4"
+
+x-logging: &logging
+  driver: json-file
+  options: { max-size: "10m", max-file: "3" }
+
+x-service: &service
+  restart: unless-stopped
+  read_only: true
+  tmpfs: [/tmp]
+  logging: *logging
+  environment: { RUST_LOG: "info,zenoh=warn" }
+  networks: [cameras]
+
+services:
+  sim:
+    <<: *service
+    image: sightline/sim:${SIGHTLINE_TAG:-latest}
+    command: ["sim-node", "-c", "/config/zenoh/sim.json5", "-m", "client",
+              "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router, e.g. tcp/192.168.1.20:7447}",
+              "--prefix", "${SIGHTLINE_PREFIX:-sightline}",
+              "--scenario", "/config/scenario.toml", "--case", "${SIGHTLINE_CASE:-s1-1}",
+              "--duration", "86400", "--start", "planner", "--start-timeout-s", "600",
+              "--status-every-s", "10"]
+    volumes:
+      - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
+      - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
+
+  camera-wrist:
+    <<: *service
+    image: sightline/edge-camera:${SIGHTLINE_TAG:-latest}
+    command: ["-c", "/config/zenoh/camera.json5", "-m", "client",
+              "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
+              "--prefix", "${SIGHTLINE_PREFIX:-sightline}",
+              "--camera-id", "wrist", "--settings", "/config/camera.toml",
+              "--scenario", "/config/scenario.toml"]
+    volumes:
+      - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
+      - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
+      - ../config/camera-wrist.toml:/config/camera.toml:ro
+
+  camera-external:
+    <<: *service
+    image: sightline/edge-camera:${SIGHTLINE_TAG:-latest}
+    command: ["-c", "/config/zenoh/camera.json5", "-m", "client",
+              "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
+              "--prefix", "${SIGHTLINE_PREFIX:-sightline}",
+              "--camera-id", "external", "--settings", "/config/camera.toml",
+              "--scenario", "/config/scenario.toml"]
+    volumes:
+      - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
+      - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
+      - ../config/camera-external.toml:/config/camera.toml:ro
+
+networks:
+  cameras: {}
