@@ -1,16 +1,21 @@
 //! `sightline eval`: the paper's lock-step evaluation (Tables I and II), a thin shell over
 //! `sightline-eval`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use sightline_eval::{
-    ControllerFactory, EvalPlan, HoldStillFactory, PlannerFactory, RunOptions,
-    ScriptedSweepFactory, format_stages, format_tables, run_plan, summarize, write_report,
+    CommandMode, ControllerFactory, EvalPlan, HoldStillFactory, MethodSettings, PlannerFactory,
+    RunOptions, ScriptedSweepFactory, format_diagnostics, format_stages, format_tables,
+    load_reach_map, reach_provider, run_plan, summarize, write_report,
 };
 use sightline_perception::DepthCodec;
+use sightline_planner::BackoffConfig;
 use sightline_planner::config::UConfiguration;
+use sightline_reach::{Progress, ReachMode, ReachQueryConfig};
+use sightline_robot::iiwa14;
 use sightline_sim::scenario::{Overrides, Range};
+use sightline_sim::simulation::load_robot;
 use sightline_sim::{Case, ScenarioFile};
 
 use crate::exit::CliError;
@@ -63,6 +68,25 @@ pub struct Args {
     /// Harder: probability that a camera's frame is lost in a step.
     #[arg(long)]
     camera_dropout: Option<f64>,
+    /// Which score F_reach reads: `position` (V(p), the paper's) or `pose` (V(p, R), the
+    /// orientation-aware one).
+    #[arg(long, default_value = "position")]
+    reach_mode: String,
+    /// A reachability map file instead of the cached one (`sightline reachability build`).
+    /// Default: the shipped chain's map with the default build parameters, built on first
+    /// use (about a minute on 2 cores) and cached under `$SIGHTLINE_REACH_CACHE` or
+    /// `~/.cache/sightline/reach`.
+    #[arg(long)]
+    reach_map: Option<PathBuf>,
+    /// The paper's behaviour: hold whenever the IK fails the optimiser's full step (no
+    /// back-off along Δ).
+    #[arg(long)]
+    no_backoff: bool,
+    /// How joint commands reach the simulated arm: `ramp` (as the robot bridge follows
+    /// them: from the measured joints to the commanded ones in one step) or `target`
+    /// (the commanded joints as the arm's target at once, velocities fed forward on top).
+    #[arg(long, default_value = "ramp")]
+    command: String,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -122,12 +146,105 @@ fn parse_config(text: &str) -> anyhow::Result<UConfiguration> {
     }
 }
 
-fn factory(name: &str) -> Result<Box<dyn ControllerFactory>, CliError> {
-    match name {
+fn parse_reach_mode(text: &str) -> anyhow::Result<ReachMode> {
+    match text.trim() {
+        "position" | "p" => Ok(ReachMode::Position),
+        "pose" | "p_r" => Ok(ReachMode::Pose),
+        other => Err(anyhow!(
+            "unknown reach mode {other:?} (expected position or pose)"
+        )),
+    }
+}
+
+fn parse_command_mode(text: &str) -> anyhow::Result<CommandMode> {
+    match text.trim() {
+        "ramp" => Ok(CommandMode::Ramp),
+        "target" => Ok(CommandMode::Target),
+        other => Err(anyhow!(
+            "unknown command mode {other:?} (expected ramp or target)"
+        )),
+    }
+}
+
+/// The URDF text the scenario's robot was loaded from (part of the map's chain identity).
+fn urdf_text(scenario: &ScenarioFile) -> anyhow::Result<String> {
+    if scenario.robot.urdf == "robots/iiwa14/iiwa14.urdf" {
+        return Ok(iiwa14::URDF.to_owned());
+    }
+    std::fs::read_to_string(&scenario.robot.urdf)
+        .with_context(|| format!("reading {}", scenario.robot.urdf))
+}
+
+/// The planner factory: the configuration's switches, and a reachability map when a
+/// configuration with F_reach is in the plan.
+fn planner_factory(
+    args: &Args,
+    scenario: &ScenarioFile,
+    configurations: &[UConfiguration],
+    settings: &mut MethodSettings,
+) -> Result<PlannerFactory, CliError> {
+    let reach_mode = parse_reach_mode(&args.reach_mode).map_err(CliError::usage)?;
+    let needs_reach = configurations
+        .iter()
+        .any(|c| matches!(c, UConfiguration::TrackOcclReach | UConfiguration::All));
+    let reach = if needs_reach {
+        let model = load_robot(scenario, Path::new(".")).map_err(CliError::usage)?;
+        let text = urdf_text(scenario).map_err(CliError::usage)?;
+        let progress = if args.quiet {
+            Progress::Hidden
+        } else {
+            Progress::Bars
+        };
+        let map = load_reach_map(&model, &text, args.reach_map.as_deref(), progress)
+            .context("the reachability map")
+            .map_err(CliError::failure)?;
+        settings.reach_mode = Some(
+            match reach_mode {
+                ReachMode::Position => "position",
+                ReachMode::Pose => "pose",
+            }
+            .to_owned(),
+        );
+        Some(reach_provider(
+            map,
+            *model.world_from_base(),
+            ReachQueryConfig {
+                mode: reach_mode,
+                kernel_radius_rad: None,
+            },
+        ))
+    } else {
+        None
+    };
+    let mut factory = PlannerFactory::new(reach);
+    factory.command_mode = parse_command_mode(&args.command).map_err(CliError::usage)?;
+    if args.no_backoff {
+        factory.config.backoff = BackoffConfig::paper();
+    }
+    settings.backoff_fractions = factory
+        .config
+        .backoff
+        .enabled
+        .then(|| factory.config.backoff.fractions.clone());
+    settings.command_mode = Some(args.command.trim().to_owned());
+    Ok(factory)
+}
+
+fn factory(
+    args: &Args,
+    scenario: &ScenarioFile,
+    configurations: &[UConfiguration],
+    settings: &mut MethodSettings,
+) -> Result<Box<dyn ControllerFactory>, CliError> {
+    match args.controller.as_str() {
         "hold" => Ok(Box::new(HoldStillFactory)),
         "scripted" => Ok(Box::new(ScriptedSweepFactory::default())),
-        // No reachability map is wired in yet: F_reach configurations report that clearly.
-        "planner" => Ok(Box::new(PlannerFactory::new(None))),
+        "planner" => Ok(Box::new(planner_factory(
+            args,
+            scenario,
+            configurations,
+            settings,
+        )?)),
         other => Err(CliError::usage(anyhow!(
             "unknown controller {other:?} (expected planner, hold or scripted)"
         ))),
@@ -180,17 +297,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
     };
     let seeds = parse_seeds(&args.seeds).map_err(CliError::usage)?;
     let codec: DepthCodec = args.codec.parse().map_err(CliError::usage)?;
-    let factory = factory(&args.controller)?;
-    if args.controller == "planner"
-        && configurations
-            .iter()
-            .any(|c| matches!(c, UConfiguration::TrackOcclReach | UConfiguration::All))
-    {
-        return Err(CliError::usage(anyhow!(
-            "F_reach needs a reachability map, which `sightline eval` does not load yet; \
-             run --config track_occl,track_occl_col"
-        )));
-    }
+    let mut method = MethodSettings {
+        initial_joints_rad: scenario.robot.initial_joints_rad.clone(),
+        ..MethodSettings::default()
+    };
+    let factory = factory(&args, &scenario, &configurations, &mut method)?;
     let mut plan = EvalPlan {
         cases,
         configurations,
@@ -208,8 +319,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
         },
     )
     .map_err(CliError::failure)?;
-    let summary = summarize(&run, factory.name(), [width, height], &plan.seeds);
+    let mut summary = summarize(&run, factory.name(), [width, height], &plan.seeds);
+    summary.method = method;
     print!("{}", format_tables(&summary));
+    print!("{}", format_diagnostics(&summary));
     print!("{}", format_stages(&summary));
     if let Some(path) = &args.json {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {

@@ -22,12 +22,25 @@ pub struct StageTimings {
     pub total_us: f64,
 }
 
+/// What a planner did inside one step beyond the metrics: whether the IK met the
+/// optimiser's full step, and what share of it was commanded (the back-off).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepDiagnostics {
+    /// The IK ran on the full step Δ and failed it (the paper's planner would hold here).
+    pub full_step_ik_failed: bool,
+    /// The share of Δ commanded (1 = the full step); `None` when the arm held.
+    pub step_fraction: Option<f64>,
+    /// IK solves in the step.
+    pub ik_attempts: u32,
+}
+
 /// A controller's answer to one observation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlOutput {
     pub command: ArmCommand,
     pub report: StepReport,
     pub timings: StageTimings,
+    pub diagnostics: StepDiagnostics,
 }
 
 /// Drives the arm of one test, one step at a time.
@@ -81,6 +94,7 @@ impl Controller for HoldStill {
                 terms: None,
             },
             timings: StageTimings::default(),
+            diagnostics: StepDiagnostics::default(),
         })
     }
 }
@@ -117,6 +131,7 @@ impl Controller for ScriptedSweep {
                 terms: None,
             },
             timings: StageTimings::default(),
+            diagnostics: StepDiagnostics::default(),
         })
     }
 }

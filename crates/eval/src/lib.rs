@@ -12,17 +12,21 @@ pub mod controller;
 pub mod planner;
 pub mod report;
 pub mod run;
+pub mod start;
 pub mod svg;
 
 use std::path::{Path, PathBuf};
 
 pub use controller::{
     ControlOutput, Controller, ControllerError, ControllerFactory, HoldStill, HoldStillFactory,
-    ScriptedSweep, ScriptedSweepFactory, StageTimings, TestSpec,
+    ScriptedSweep, ScriptedSweepFactory, StageTimings, StepDiagnostics, TestSpec,
 };
-pub use planner::{PlannerController, PlannerFactory, ReachProvider};
+pub use planner::{
+    CommandMode, PlannerController, PlannerFactory, ReachProvider, load_reach_map, reach_provider,
+};
 pub use report::{
-    Row, RowNumbers, Summary, format_stages, format_tables, paper_numbers, summarize,
+    MethodSettings, Row, RowDiagnostics, RowNumbers, Summary, format_diagnostics, format_stages,
+    format_tables, paper_numbers, summarize,
 };
 pub use run::{EvalError, EvalPlan, EvalRun, RunOptions, TestResult, run_plan, run_test};
 

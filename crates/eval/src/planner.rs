@@ -1,30 +1,86 @@
 //! The planner's control step as a [`Controller`]: one `Planner::step` per lock-step step,
 //! fed exactly what it would get off the wire.
 
+use std::path::Path;
 use std::sync::Arc;
 
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
 use sightline_ik::IkOutcome as StepIkResult;
 use sightline_planner::ReachabilityScore;
 use sightline_planner::config::UConfiguration;
 use sightline_planner::step::{
     CameraMount as PlannerMount, Command, DepthInput, Planner, PlannerConfig, StepIkOutcome,
-    StepInput, TargetSighting,
+    StepInput, StepOutput, TargetSighting,
 };
+use sightline_reach::{
+    BuildConfig, ChainId, PlacedMap, Progress, ReachError, ReachQueryConfig, ReachabilityMap, cache,
+};
+use sightline_robot::RobotModel;
 use sightline_sim::metrics::{IkOutcome, TermValues};
 use sightline_sim::{ArmCommand, CameraMount, Observation, Simulation, StepReport};
 
 use crate::controller::{
-    ControlOutput, Controller, ControllerError, ControllerFactory, StageTimings, TestSpec,
+    ControlOutput, Controller, ControllerError, ControllerFactory, StageTimings, StepDiagnostics,
+    TestSpec,
 };
 
 /// Makes a reachability score for a planner (shared, loaded once by the caller).
 pub type ReachProvider = Arc<dyn Fn() -> Box<dyn ReachabilityScore + Send> + Send + Sync>;
+
+/// The evaluation's reachability map: the file at `path` when given (an error if it was
+/// built for another robot or chain), else the cached map for `model`'s chain and the
+/// default build configuration, built on first use and cached (`sightline_reach::cache`:
+/// `$SIGHTLINE_REACH_CACHE`, else `~/.cache/sightline/reach`). `urdf_text` is the URDF the
+/// model was loaded from (it is part of the chain's identity).
+pub fn load_reach_map(
+    model: &RobotModel,
+    urdf_text: &str,
+    path: Option<&Path>,
+    progress: Progress,
+) -> Result<Arc<ReachabilityMap>, ReachError> {
+    let chain = ChainId::new(urdf_text, model);
+    let map = match path {
+        Some(path) => ReachabilityMap::load(path, Some(&chain))?,
+        None => cache::load_or_build(None, model, &chain, &BuildConfig::default(), progress)?,
+    };
+    Ok(Arc::new(map))
+}
+
+/// A provider of `map` placed at `world_from_base`, answering `V(p)` or `V(p, R)` as
+/// `query` says.
+pub fn reach_provider(
+    map: Arc<ReachabilityMap>,
+    world_from_base: Isometry3<f64>,
+    query: ReachQueryConfig,
+) -> ReachProvider {
+    let placed = PlacedMap::new(map, world_from_base, &query);
+    Arc::new(move || Box::new(placed.clone()) as Box<dyn ReachabilityScore + Send>)
+}
+
+/// How the planner's joint command is handed to the simulated arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandMode {
+    /// As the robot bridge follows a command (`Command::Move`: be at these positions one
+    /// step from now, at about these velocities): the arm's reference starts at the
+    /// measured joints when the command arrives and reaches the commanded positions one
+    /// step later, moving at the commanded velocities (which are the finite differences of
+    /// the positions), and goes on at them until the next command. The default.
+    #[default]
+    Ramp,
+    /// The commanded positions as the arm's target from the moment the command arrives,
+    /// the velocities as a feed-forward on top: the target then runs a whole step past
+    /// the configuration the IK checked. Kept to compare with the first runs.
+    Target,
+}
 
 /// Builds a [`Planner`] per test, with the test's configuration of U switched on.
 pub struct PlannerFactory {
     pub config: PlannerConfig,
     /// Required for the configurations with F_reach.
     pub reach: Option<ReachProvider>,
+    pub command_mode: CommandMode,
 }
 
 impl PlannerFactory {
@@ -33,6 +89,7 @@ impl PlannerFactory {
         PlannerFactory {
             config: PlannerConfig::default(),
             reach,
+            command_mode: CommandMode::default(),
         }
     }
 }
@@ -67,6 +124,28 @@ fn ik_outcome(outcome: &StepIkOutcome) -> IkOutcome {
 pub struct PlannerController {
     planner: Planner,
     spec: TestSpec,
+    command_mode: CommandMode,
+    last: Option<StepOutput>,
+}
+
+impl PlannerController {
+    pub fn new(planner: Planner, spec: TestSpec, command_mode: CommandMode) -> Self {
+        Self {
+            planner,
+            spec,
+            command_mode,
+            last: None,
+        }
+    }
+
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
+    /// What the planner's last step did (its Δ, the IK's verdicts, the back-off).
+    pub fn last_output(&self) -> Option<&StepOutput> {
+        self.last.as_ref()
+    }
 }
 
 impl Controller for PlannerController {
@@ -116,29 +195,44 @@ impl Controller for PlannerController {
             seed: self.spec.seed,
             message: format!("planner step {}: {e}", observation.step),
         })?;
-        let command = match output.command {
-            Command::Move {
-                positions,
-                velocities,
-            } => ArmCommand::Move {
-                positions,
-                velocities: Some(velocities),
+        let command = match (&output.command, self.command_mode) {
+            (Command::Move { velocities, .. }, CommandMode::Ramp) => ArmCommand::Move {
+                positions: observation.joints.positions.clone(),
+                velocities: Some(velocities.clone()),
             },
-            Command::Hold => ArmCommand::Hold,
+            (
+                Command::Move {
+                    positions,
+                    velocities,
+                },
+                CommandMode::Target,
+            ) => ArmCommand::Move {
+                positions: positions.clone(),
+                velocities: Some(velocities.clone()),
+            },
+            (Command::Hold, _) => ArmCommand::Hold,
         };
         let t = output.timings;
+        let report = StepReport {
+            ik: ik_outcome(&output.ik),
+            terms: output.terms.map(|v| TermValues {
+                f_track: v.track,
+                f_occl: v.occlusion,
+                f_col: v.collision,
+                f_reach: v.reach,
+                total: v.total,
+            }),
+        };
+        let diagnostics = StepDiagnostics {
+            full_step_ik_failed: matches!(output.ik_full_step, StepIkOutcome::Ran(o) if !o.is_ok()),
+            step_fraction: output.step_fraction,
+            ik_attempts: output.ik_attempts as u32,
+        };
+        self.last = Some(output);
         Ok(ControlOutput {
             command,
-            report: StepReport {
-                ik: ik_outcome(&output.ik),
-                terms: output.terms.map(|v| TermValues {
-                    f_track: v.track,
-                    f_occl: v.occlusion,
-                    f_col: v.collision,
-                    f_reach: v.reach,
-                    total: v.total,
-                }),
-            },
+            report,
+            diagnostics,
             timings: StageTimings {
                 decode_us: t.decode_us,
                 fusion_us: t.fusion_us,
@@ -186,9 +280,10 @@ impl ControllerFactory for PlannerFactory {
         };
         let planner =
             Planner::new(sim.model().clone(), config, reach).map_err(|e| error(e.to_string()))?;
-        Ok(Box::new(PlannerController {
+        Ok(Box::new(PlannerController::new(
             planner,
-            spec: *spec,
-        }))
+            *spec,
+            self.command_mode,
+        )))
     }
 }

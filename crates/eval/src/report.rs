@@ -68,6 +68,62 @@ pub struct Row {
     /// Collision failures by the drawn speed of the nearest obstacle at the collision,
     /// in bins of 0.1 m/s from 0.8 m/s (scenario 1's Fig. 7).
     pub failures_by_speed: Vec<u32>,
+    #[serde(default)]
+    pub diagnostics: RowDiagnostics,
+}
+
+/// How often the back-off acted in a row (averages over tests of per-test shares of the
+/// elapsed steps, like the IK failure rate).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RowDiagnostics {
+    /// Steps whose IK failed the optimiser's full step Δ (where the paper's planner
+    /// would have held); the IK failure rate is this less the steps the back-off rescued.
+    pub full_step_ik_failure_rate: f64,
+    /// Steps that commanded a fraction of Δ below 1.
+    pub backed_off_rate: f64,
+}
+
+/// How the run's method was set, for the record (`--json` and the printed header).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MethodSettings {
+    /// The back-off's fractions after the full step; `None`: off (the paper's hold).
+    pub backoff_fractions: Option<Vec<f64>>,
+    /// `position` (V(p), the paper's) or `pose` (V(p, R)); `None` without a map.
+    pub reach_mode: Option<String>,
+    /// How commands reach the simulated arm (`ramp`, `target`).
+    pub command_mode: Option<String>,
+    /// The arm's start joints (the scenario file's).
+    pub initial_joints_rad: Vec<f64>,
+}
+
+impl MethodSettings {
+    /// One line for the printed header.
+    pub fn describe(&self) -> String {
+        let backoff = match &self.backoff_fractions {
+            Some(f) => format!(
+                "back-off on (1, {})",
+                f.iter()
+                    .map(|v| format!("{v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            None => "back-off off (the paper's hold)".to_owned(),
+        };
+        let reach = match self.reach_mode.as_deref() {
+            Some("pose") => "F_reach reads V(p, R)",
+            Some(_) => "F_reach reads V(p)",
+            None => "no reachability map",
+        };
+        format!(
+            "{backoff}; {reach}; commands: {}; start joints [{}]",
+            self.command_mode.as_deref().unwrap_or("-"),
+            self.initial_joints_rad
+                .iter()
+                .map(|v| format!("{v:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    }
 }
 
 /// Median and p99 of one stage over every step (µs).
@@ -102,6 +158,8 @@ pub struct Summary {
     pub wall_s: f64,
     pub rows: Vec<Row>,
     pub stages: Stages,
+    #[serde(default)]
+    pub method: MethodSettings,
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -134,6 +192,27 @@ pub fn row_numbers(tests: &[&TestResult]) -> RowNumbers {
             / n,
         ik_failure_rate: tests.iter().map(|t| t.metrics.ik_failure_rate).sum::<f64>() / n,
         tracking_rate: tests.iter().map(|t| t.metrics.tracking_rate).sum::<f64>() / n,
+    }
+}
+
+/// The row's back-off figures from its tests.
+pub fn row_diagnostics(tests: &[&TestResult]) -> RowDiagnostics {
+    let n = tests.len().max(1) as f64;
+    let share = |t: &TestResult, f: &dyn Fn(&crate::StepDiagnostics) -> bool| {
+        let steps = t.diagnostics.len().max(1) as f64;
+        t.diagnostics.iter().filter(|d| f(d)).count() as f64 / steps
+    };
+    RowDiagnostics {
+        full_step_ik_failure_rate: tests
+            .iter()
+            .map(|t| share(t, &|d| d.full_step_ik_failed))
+            .sum::<f64>()
+            / n,
+        backed_off_rate: tests
+            .iter()
+            .map(|t| share(t, &|d| d.step_fraction.is_some_and(|f| f < 1.0)))
+            .sum::<f64>()
+            / n,
     }
 }
 
@@ -178,6 +257,7 @@ pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &
                 ours: row_numbers(&tests),
                 paper: paper_numbers(case, configuration),
                 failures_by_speed: failures_by_speed(&tests),
+                diagnostics: row_diagnostics(&tests),
             }
         })
         .collect();
@@ -200,6 +280,7 @@ pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &
         wall_s: run.wall_s,
         rows,
         stages,
+        method: MethodSettings::default(),
     }
 }
 
@@ -213,6 +294,9 @@ fn cell_f(ours: f64, paper: Option<f64>, decimals: usize) -> String {
 /// Tables I and II as text, each row "ours (paper)".
 pub fn format_tables(summary: &Summary) -> String {
     let mut out = String::new();
+    if !summary.method.initial_joints_rad.is_empty() {
+        let _ = writeln!(out, "Method: {}\n", summary.method.describe());
+    }
     type Table<'a> = (&'a str, &'a str, fn(&str) -> bool);
     let tables: [Table<'_>; 2] = [
         (
@@ -273,6 +357,41 @@ pub fn format_tables(summary: &Summary) -> String {
         }
         out.push('\n');
     }
+    out
+}
+
+/// The back-off's figures per row: the IK failure rate on the full step, and the share of
+/// steps that commanded a fraction of it. Empty when no row ran an IK.
+pub fn format_diagnostics(summary: &Summary) -> String {
+    let mut out = String::new();
+    if summary
+        .rows
+        .iter()
+        .all(|r| r.diagnostics == RowDiagnostics::default())
+    {
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "Back-off per row (IK failure rate on the optimiser's full step; share of steps backed off)"
+    );
+    let _ = writeln!(
+        out,
+        "{:<8}| {:<35}| {:>14} | {:>14} | {:>12}",
+        "case", "U", "full-step IK", "backed off", "IK failure"
+    );
+    for r in &summary.rows {
+        let _ = writeln!(
+            out,
+            "{:<8}| {:<35}| {:>14.2} | {:>14.2} | {:>12.2}",
+            r.case,
+            r.label,
+            r.diagnostics.full_step_ik_failure_rate,
+            r.diagnostics.backed_off_rate,
+            r.ours.ik_failure_rate
+        );
+    }
+    out.push('\n');
     out
 }
 

@@ -10,7 +10,9 @@ use sightline_planner::config::UConfiguration;
 use sightline_sim::metrics::{StepRecord, TestMetrics};
 use sightline_sim::{Case, ScenarioFile, SimError, SimOptions, Simulation};
 
-use crate::controller::{ControllerError, ControllerFactory, StageTimings, TestSpec};
+use crate::controller::{
+    ControllerError, ControllerFactory, StageTimings, StepDiagnostics, TestSpec,
+};
 
 /// Errors of an evaluation run.
 #[derive(Debug, thiserror::Error)]
@@ -89,18 +91,31 @@ pub struct TestResult {
     /// The obstacles' speeds as drawn (m/s), for the per-speed histogram.
     pub obstacle_speeds_m_per_s: Vec<f64>,
     pub records: Vec<StepRecord>,
+    /// The controller's per-step diagnostics (the back-off), one per elapsed step.
+    #[serde(default)]
+    pub diagnostics: Vec<StepDiagnostics>,
     #[serde(skip)]
     pub timings: TestTimings,
 }
 
 impl TestResult {
     /// Everything but the wall-clock timings: what must be equal run to run.
-    pub fn outcome(&self) -> (&TestSpec, &TestMetrics, &[f64], &[StepRecord]) {
+    #[allow(clippy::type_complexity)]
+    pub fn outcome(
+        &self,
+    ) -> (
+        &TestSpec,
+        &TestMetrics,
+        &[f64],
+        &[StepRecord],
+        &[StepDiagnostics],
+    ) {
         (
             &self.spec,
             &self.metrics,
             &self.obstacle_speeds_m_per_s,
             &self.records,
+            &self.diagnostics,
         )
     }
 }
@@ -133,6 +148,7 @@ pub fn run_test(
         .collect();
     let mut controller = factory.make(spec, &sim)?;
     let steps = plan.scenario.timing.steps as usize;
+    let mut diagnostics = Vec::with_capacity(steps);
     let mut timings = TestTimings {
         stages: Vec::with_capacity(steps),
         render_us: Vec::with_capacity(steps),
@@ -146,6 +162,7 @@ pub fn run_test(
         timings.render_us.push(sim_timings.render_us);
         timings.encode_us.push(sim_timings.encode_us);
         timings.stages.push(output.timings);
+        diagnostics.push(output.diagnostics);
         sim.apply(&output.command, output.report)
             .map_err(sim_error)?;
     }
@@ -155,6 +172,7 @@ pub fn run_test(
         metrics: sim.metrics(),
         obstacle_speeds_m_per_s,
         records: sim.into_records(),
+        diagnostics,
         timings,
     })
 }

@@ -23,6 +23,7 @@ use sightline_robot::{Capsule, RobotModel};
 use crate::OptimizerError;
 use crate::config::OptimizerConfig;
 use crate::optimizer::Optimizer;
+use crate::pose::apply_delta;
 use crate::reach::ReachabilityScore;
 use crate::terms::TermValues;
 
@@ -53,6 +54,67 @@ pub struct PlannerConfig {
     pub sdf: SdfConfig,
     pub optimizer: OptimizerConfig,
     pub ik: StepIkConfig,
+    /// What the step does when the IK cannot meet the optimiser's goal. Default: back off
+    /// along Δ (not in the paper; `backoff.enabled = false` is the paper's hold).
+    pub backoff: BackoffConfig,
+}
+
+/// The back-off: when the IK finds no configuration for the optimiser's goal
+/// `x + Δ`, the step tries the goals `x + f·Δ` for each fraction `f` in turn and commands
+/// the first one the IK meets (within tolerance, inside every limit, clear of collision).
+///
+/// Not in the paper, which holds the arm whenever the IK fails. Δ is the minimiser of U
+/// over Table III's box, and the box allows up to 0.05 m and 0.2 rad in one 50 ms step,
+/// which often asks more of a joint than its velocity limit allows in one step. `f·Δ` lies
+/// on the segment from 0 to Δ, inside the box; a fraction is tried only while it still
+/// lowers U below its value at Δ = 0, so every command is a descent step of U the arm can
+/// make. It eases no constraint: the IK's tolerance, limits and collision checks are the
+/// same for every goal tried, and the IK failure rate counts a step as failed when no
+/// fraction was met.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackoffConfig {
+    /// Default true; false is the paper's behaviour (hold when the full step fails).
+    pub enabled: bool,
+    /// The fractions of Δ tried after the full step fails, each in (0, 1), decreasing.
+    /// Default [0.5, 0.25].
+    pub fractions: Vec<f64>,
+}
+
+impl Default for BackoffConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            fractions: vec![0.5, 0.25],
+        }
+    }
+}
+
+impl BackoffConfig {
+    /// The paper's behaviour: no back-off.
+    pub fn paper() -> Self {
+        Self {
+            enabled: false,
+            ..Self::default()
+        }
+    }
+
+    fn validate(&self) -> Result<(), PlannerError> {
+        let mut previous = 1.0;
+        for &f in &self.fractions {
+            if !(f.is_finite() && f > 0.0 && f < previous) {
+                return Err(PlannerError::InvalidConfig {
+                    field: "backoff.fractions",
+                    reason: format!(
+                        "{:?}: each fraction must lie in (0, 1) and below the one before",
+                        self.fractions
+                    ),
+                });
+            }
+            previous = f;
+        }
+        Ok(())
+    }
 }
 
 impl Default for PlannerConfig {
@@ -68,6 +130,7 @@ impl Default for PlannerConfig {
             sdf: SdfConfig::default(),
             optimizer: OptimizerConfig::default(),
             ik: StepIkConfig::default(),
+            backoff: BackoffConfig::default(),
         }
     }
 }
@@ -203,8 +266,18 @@ pub struct StepOutput {
     pub ik: StepIkOutcome,
     /// The objective's terms at the chosen pose (`None` when no optimisation ran).
     pub terms: Option<TermValues>,
-    /// The camera pose handed to the IK.
+    /// The camera pose the command reaches (the IK's last goal when none was met).
     pub world_from_camera_goal: Option<Isometry3<f64>>,
+    /// The optimiser's Δx_ee (`None` when no optimisation ran).
+    pub delta: Option<[f64; 6]>,
+    /// The share of Δ the command moves by: 1 for the full step, a back-off fraction
+    /// otherwise; `None` when the arm holds.
+    pub step_fraction: Option<f64>,
+    /// The IK's verdict on the full step Δ (what the paper's planner acts on); equals
+    /// `ik` unless the back-off ran.
+    pub ik_full_step: StepIkOutcome,
+    /// IK solves this step (1 + back-off attempts).
+    pub ik_attempts: usize,
     /// Whether a camera saw the target this step.
     pub target_seen: bool,
     /// The target position the step tracked (the newest sighting, possibly held).
@@ -288,6 +361,7 @@ impl Planner {
         if let Some(hold) = config.target_hold_s {
             positive("target_hold_s", hold)?;
         }
+        config.backoff.validate()?;
         if config.optimizer.reach.enabled && reach.is_none() {
             return Err(OptimizerError::MissingReachability.into());
         }
@@ -518,6 +592,10 @@ impl Planner {
             ik: StepIkOutcome::NotRun,
             terms: None,
             world_from_camera_goal: None,
+            delta: None,
+            step_fraction: None,
+            ik_full_step: StepIkOutcome::NotRun,
+            ik_attempts: 0,
             target_seen,
             target_in_world,
             nearest_obstacle_m,
@@ -540,17 +618,47 @@ impl Planner {
         output.timings.optimize_us = micros(t);
         output.terms = Some(solution.terms);
         output.world_from_camera_goal = Some(solution.world_from_camera_goal);
+        output.delta = Some(solution.delta);
 
+        // The full step first; then, if the IK cannot meet it, the back-off's fractions
+        // of it while they still lower U.
         let t = Instant::now();
-        let ik = self.ik.solve(
+        let mut ik = self.ik.solve(
             q,
             &solution.world_from_camera_goal,
             &self.sdf,
             self.config.step_s,
         )?;
+        output.ik_full_step = StepIkOutcome::Ran(ik.outcome);
+        output.ik_attempts = 1;
+        let mut fraction = 1.0;
+        if !ik.outcome.is_ok() && self.config.backoff.enabled {
+            let objective =
+                self.optimizer
+                    .objective(&world_from_camera, &target, &self.sdf, reach)?;
+            let u_start = solution.terms_at_start.total;
+            for &f in &self.config.backoff.fractions {
+                let scaled = solution.delta.map(|d| d * f);
+                let (terms, _) = objective.evaluate(&scaled);
+                if !terms.total.is_finite() || terms.total >= u_start {
+                    continue;
+                }
+                let goal = apply_delta(&world_from_camera, &scaled);
+                let attempt = self.ik.solve(q, &goal, &self.sdf, self.config.step_s)?;
+                output.ik_attempts += 1;
+                output.terms = Some(terms);
+                output.world_from_camera_goal = Some(goal);
+                fraction = f;
+                ik = attempt;
+                if ik.outcome.is_ok() {
+                    break;
+                }
+            }
+        }
         output.timings.ik_us = micros(t);
         output.ik = StepIkOutcome::Ran(ik.outcome);
         if ik.outcome.is_ok() {
+            output.step_fraction = Some(fraction);
             let velocities =
                 ik.q.iter()
                     .zip(q)
