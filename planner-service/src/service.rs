@@ -16,6 +16,7 @@ use sightline_planner::{
     CameraMount, Command, DepthInput, Planner, ReachabilityScore, StepIkOutcome, StepInput,
     StepOutput, TargetSighting, UConfiguration,
 };
+use sightline_reach::{BuildConfig, ChainId, PlacedMap, Progress, ReachabilityMap, cache};
 use sightline_robot::{LoadOptions, RobotModel, iiwa14};
 use sightline_schemas::keys::Role;
 use sightline_schemas::{
@@ -160,10 +161,12 @@ pub fn robot_model(settings: &Settings) -> Result<RobotModel, ServiceError> {
     Ok(model)
 }
 
-/// The reachability score F_reach reads, when the configuration of U uses it.
+/// The reachability score F_reach reads, when the configuration of U uses it: the map file
+/// `reachability.map`, or (empty) the cached map of this robot and chain, built on first
+/// use, placed at the robot's base and answering as `reachability.query` says.
 pub fn reachability(
     settings: &Settings,
-    _model: &RobotModel,
+    model: &RobotModel,
 ) -> Result<Option<Box<dyn ReachabilityScore + Send>>, ServiceError> {
     if !matches!(
         settings.u,
@@ -171,11 +174,49 @@ pub fn reachability(
     ) {
         return Ok(None);
     }
-    Err(input_error(anyhow::anyhow!(
-        "u = {:?} needs a reachability map, and this build cannot load one yet (reachability.map = {:?})",
-        settings.u,
-        settings.reachability.map
-    )))
+    let urdf_text = if settings.robot.urdf.is_empty() {
+        iiwa14::URDF.to_owned()
+    } else {
+        std::fs::read_to_string(&settings.robot.urdf)
+            .with_context(|| format!("robot.urdf {}", settings.robot.urdf))
+            .map_err(input_error)?
+    };
+    let chain = ChainId::new(&urdf_text, model);
+    let started = Instant::now();
+    let map = if settings.reachability.map.is_empty() {
+        let config = BuildConfig::default();
+        let path = cache::cached_path(None, &chain, &config);
+        if !path.is_file() {
+            info!(
+                "building the reachability map for {} ({} → {}) into {}; about a minute on 2 cores, once",
+                chain.robot_name,
+                chain.base_link,
+                chain.tip_link,
+                path.display()
+            );
+        }
+        cache::load_or_build(None, model, &chain, &config, Progress::Hidden)
+            .context("the cached reachability map")
+            .map_err(input_error)?
+    } else {
+        ReachabilityMap::load(
+            std::path::Path::new(&settings.reachability.map),
+            Some(&chain),
+        )
+        .with_context(|| format!("reachability.map {}", settings.reachability.map))
+        .map_err(input_error)?
+    };
+    info!(
+        "reachability map ready in {:.1} s ({:?} query)",
+        started.elapsed().as_secs_f64(),
+        settings.reachability.query.mode
+    );
+    let placed = PlacedMap::new(
+        Arc::new(map),
+        *model.world_from_base(),
+        &settings.reachability.query,
+    );
+    Ok(Some(Box::new(placed)))
 }
 
 fn wire_codec(codec: DepthCodec) -> MapCodec {
@@ -293,6 +334,13 @@ impl RateLimited {
 
 /// Runs the service until SIGINT/SIGTERM or `--duration-s`.
 pub fn run(args: Args) -> Result<(), ServiceError> {
+    if let Some(s) = args.duration_s
+        && !(s.is_finite() && s > 0.0 && s < 1e9)
+    {
+        return Err(input_error(anyhow::anyhow!(
+            "--duration-s {s}: must be a positive number of seconds"
+        )));
+    }
     let settings = settings_from(&args)?;
     let keys = Keys::new(&args.prefix).map_err(input_error)?;
     let model = robot_model(&settings)?;
@@ -457,7 +505,7 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let period = Duration::from_secs_f64(1.0 / settings.rate_hz);
     let deadline = args
         .duration_s
-        .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+        .map(|s| Instant::now() + Duration::from_secs_f64(s));
     let max_frame_age_ns = (settings.max_frame_age_ms * 1e6) as i64;
     let max_state_age_ns = (settings.max_joint_state_age_ms * 1e6) as i64;
     let max_ahead_ns = (settings.max_clock_ahead_ms * 1e6) as i64;

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::Deserialize;
 use sightline_planner::{PlannerConfig, UConfiguration};
+use sightline_reach::ReachQueryConfig;
 
 /// The documented defaults.
 pub const DEFAULT_SETTINGS: &str = include_str!("../config/default.toml");
@@ -46,6 +47,10 @@ impl RobotSettings {
 #[serde(deny_unknown_fields)]
 pub struct ReachabilitySettings {
     pub map: String,
+    /// How F_reach reads the map: `mode = "position"` (V(p), the paper's) or `"pose"`
+    /// (V(p, R)).
+    #[serde(default)]
+    pub query: ReachQueryConfig,
 }
 
 /// Everything the planner service reads.
