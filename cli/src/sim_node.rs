@@ -106,6 +106,10 @@ pub struct Report {
     pub publish_errors: u64,
     /// Peak resident memory of the node (MB).
     pub peak_rss_mb: Option<f64>,
+    /// CPU time of one world tick (advance in substeps, collision checks, scoring, encoding
+    /// and publishing the `WorldState`), median and p99 (µs).
+    pub tick_us_median: f64,
+    pub tick_us_p99: f64,
     #[serde(flatten)]
     pub score: Score,
 }
@@ -204,22 +208,6 @@ impl Shared {
     fn lock(&self) -> MutexGuard<'_, LiveScorer> {
         // Every update is complete before it unlocks: a poisoned lock is still consistent.
         self.0.lock().unwrap_or_else(|p| p.into_inner())
-    }
-}
-
-/// Completes on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut signal) => {
-                signal.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        () = terminate => {}
     }
 }
 
@@ -352,7 +340,7 @@ async fn serve(
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let step_s = file.timing.step_s;
     let substep_s = step_s / f64::from(file.timing.substeps.max(1));
-    let shutdown = shutdown_signal();
+    let shutdown = edge_camera::agent::shutdown_signal();
     tokio::pin!(shutdown);
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -415,11 +403,12 @@ async fn serve(
     let waited_s = waiting_since.elapsed().as_secs_f64();
 
     let start_ns = now_ns();
-    let start = tokio::time::Instant::now();
     let mut t = 0.0f64;
     let mut step = 0u32;
     shared.lock().begin_step(0, &world, start_ns);
+    let mut tick_us = Vec::new();
     while !interrupted {
+        let tick_started = std::time::Instant::now();
         let now = now_ns();
         let target_t = ((now - start_ns) as f64 * 1e-9).min(duration_s);
         {
@@ -445,6 +434,7 @@ async fn serve(
         if publish(&world, stamp_ns, &mut published).await.is_err() {
             publish_errors += 1;
         }
+        tick_us.push(tick_started.elapsed().as_secs_f64() * 1e6);
         let view = shared.lock().live(t, now_ns());
         status.show(&describe(&view, duration_s), tokio::time::Instant::now());
         if t >= duration_s - 1e-9 {
@@ -456,7 +446,6 @@ async fn serve(
         }
     }
     status.finish();
-    let _ = start;
     drop(token);
     drop(subscribers);
     if let Err(e) = session.close().await {
@@ -480,8 +469,20 @@ async fn serve(
         world_states_published: published,
         publish_errors,
         peak_rss_mb: resident_memory_mb().map(|(_, peak)| peak),
+        tick_us_median: quantile(&mut tick_us, 0.5),
+        tick_us_p99: quantile(&mut tick_us, 0.99),
         score,
     })
+}
+
+/// The `q` quantile of `values` (0 when empty).
+fn quantile(values: &mut [f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    let index = ((values.len() - 1) as f64 * q).round() as usize;
+    values[index.min(values.len() - 1)]
 }
 
 fn print_report(r: &Report) {
@@ -531,7 +532,7 @@ fn print_report(r: &Report) {
         );
     }
     println!(
-        "  world states published: {} ({} errors)",
-        r.world_states_published, r.publish_errors
+        "  world states published: {} ({} errors); tick {:.0} µs median, {:.0} µs p99",
+        r.world_states_published, r.publish_errors, r.tick_us_median, r.tick_us_p99
     );
 }

@@ -31,7 +31,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     .map_err(|e| CliError::usage(anyhow::anyhow!("{}: {e}", file.display())))?;
                 let message = AnyMessage::decode(&bytes)
                     .map_err(|e| CliError::usage(anyhow::anyhow!("{}: {e}", file.display())))?;
-                println!("{}: {} ({} bytes)", file.display(), message.type_name(), bytes.len());
+                println!(
+                    "{}: {} ({} bytes)",
+                    file.display(),
+                    message.type_name(),
+                    bytes.len()
+                );
                 match &message {
                     AnyMessage::DepthFrame(frame) => {
                         // The payload is large and binary: print its size, not its bytes.

@@ -82,6 +82,22 @@ fn declare_error(what: &'static str, key: &str, e: impl std::fmt::Display) -> Ag
     }
 }
 
+/// Completes on SIGINT or SIGTERM (or, where SIGTERM cannot be watched, on SIGINT alone).
+pub async fn shutdown_signal() {
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut signal) => {
+                signal.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        () = terminate => {}
+    }
+}
+
 /// The built-in endpoints of a camera (and of the sim node): connect to the local hub
 /// ([`DefaultEndpoints::spoke`]) and also listen on an ephemeral loopback port. Peers that
 /// connect to a peer hub reach the hub but not each other unless they can mesh: the hub

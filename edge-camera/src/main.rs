@@ -106,23 +106,6 @@ impl Args {
     }
 }
 
-/// Completes on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut signal) => {
-                signal.recv().await;
-            }
-            // Without a SIGTERM handler, wait for Ctrl-C alone.
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        () = terminate => {}
-    }
-}
-
 fn main() -> ExitCode {
     let args = Args::parse();
     tracing_subscriber::fmt()
@@ -173,7 +156,7 @@ fn main() -> ExitCode {
         &settings,
         camera,
         &args.zenoh,
-        shutdown_signal(),
+        edge_camera::agent::shutdown_signal(),
     ));
     match result {
         Ok(summary) => {

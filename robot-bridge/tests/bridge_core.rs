@@ -21,11 +21,12 @@ struct Rig {
 
 impl Rig {
     fn new(settings_text: &str) -> Self {
-        let settings = Settings::from_toml_str(settings_text, "test").unwrap();
-        let model = load_model(&settings, "test").unwrap();
-        let config = BridgeConfig::from_settings(&settings, &model, "test").unwrap();
-        let backend = simulated_backend(&model, &settings.simulated.initial_joints_rad).unwrap();
-        let bridge = Bridge::new(config, backend).unwrap();
+        let settings = Settings::from_toml_str(settings_text, "test").expect("test settings");
+        let model = load_model(&settings, "test").expect("the shipped iiwa");
+        let config = BridgeConfig::from_settings(&settings, &model, "test").expect("a config");
+        let backend = simulated_backend(&model, &settings.simulated.initial_joints_rad)
+            .expect("a simulated arm");
+        let bridge = Bridge::new(config, backend).expect("a bridge");
         Self {
             bridge,
             now_ns: T0_NS,

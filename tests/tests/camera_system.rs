@@ -343,6 +343,23 @@ async fn camera_frames_against_a_sim_node_decode_and_match_a_render_of_the_same_
     let mut ids: Vec<_> = all.iter().map(|i| i.camera_id.clone()).collect();
     ids.sort();
     ensure!(ids == ["external", "wrist"], "{ids:?}");
+    // Resident memory after two seconds at 20 Hz (goal: 50 MB each).
+    wrist_frames
+        .wait_for("two seconds of frames", WAIT, None, |f| f.header.seq >= 40)
+        .await?;
+    for camera in [&wrist, &external] {
+        let (rss_kb, peak_kb) = camera.resident_memory_kb()?;
+        eprintln!(
+            "{}: resident {:.1} MB, peak {:.1} MB",
+            camera.name(),
+            rss_kb as f64 / 1024.0,
+            peak_kb as f64 / 1024.0
+        );
+        ensure!(
+            peak_kb <= 50 * 1024,
+            "peak resident memory {peak_kb} kB > 50 MB"
+        );
+    }
     arm.abort();
     // A clean stop: SIGTERM, exit 0, a summary.
     for camera in [&mut wrist, &mut external] {
