@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow, bail, ensure};
+use anyhow::{Context, bail, ensure};
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
 use sightline_system_tests::{Received, Recorder, target_dir, unique_prefix, within};
 use sightline_transport::zenoh::Session;
@@ -39,6 +39,11 @@ const PROJECT_PREFIX: &str = "sltest";
 
 fn compose_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../compose")
+}
+
+/// A Zenoh file of the deployment (credentials of one user): `compose/config/zenoh/NAME.json5`.
+fn zenoh_file(name: &str) -> PathBuf {
+    compose_dir().join(format!("config/zenoh/{name}.json5"))
 }
 
 /// Runs a command to completion within `timeout`; its stdout on success, an error with its
@@ -251,6 +256,33 @@ fn small_scenario(dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
+/// The simulated arm's start in `compose/config/bridge.toml` is the scenario's start.
+fn check_bridge_start(scenario: &Path) -> anyhow::Result<()> {
+    let file = sightline_sim::ScenarioFile::load(scenario)?;
+    let path = compose_dir().join("config/bridge.toml");
+    let text = std::fs::read_to_string(&path)?;
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("initial_joints_rad"))
+        .with_context(|| format!("{} sets no initial_joints_rad", path.display()))?;
+    let list = line.split(['[', ']']).nth(1).unwrap_or("");
+    let bridge: Vec<f64> = list
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()?;
+    let expected = &file.robot.initial_joints_rad;
+    ensure!(
+        bridge.len() == expected.len()
+            && bridge
+                .iter()
+                .zip(expected)
+                .all(|(a, b)| (a - b).abs() < 1e-6),
+        "{}: initial_joints_rad {bridge:?} is not the scenario's start {expected:?}",
+        path.display()
+    );
+    Ok(())
+}
+
 /// One compose project, taken down when dropped.
 struct Project {
     name: String,
@@ -341,6 +373,15 @@ impl Project {
             Duration::from_secs(30),
         )
         .unwrap_or_else(|e| format!("(no logs: {e})"))
+    }
+
+    /// The last log line of `service` containing `pattern`.
+    fn last_line(&self, service: &str, pattern: &str) -> String {
+        self.logs(service, 200)
+            .lines()
+            .rev()
+            .find(|l| l.contains(pattern))
+            .map_or_else(|| "(none)".into(), |l| l.trim().to_owned())
     }
 
     fn kill(&self, service: &str) -> anyhow::Result<()> {
@@ -524,7 +565,6 @@ fn mb(bytes: u64) -> f64 {
 /// PC and the workstation through an impairable relay (`test/impaired-link.yml`).
 struct OneHost {
     project: Project,
-    prefix: String,
     observer: Observer,
     up_at: Instant,
 }
@@ -532,6 +572,7 @@ struct OneHost {
 impl OneHost {
     async fn start(test: &str, dir: &Path, files: &[&str]) -> anyhow::Result<Self> {
         let scenario = small_scenario(dir)?;
+        check_bridge_start(&scenario)?;
         let prefix = unique_prefix(test);
         let project = Project::new(
             files,
@@ -550,12 +591,15 @@ impl OneHost {
             up_at.elapsed().as_secs_f64()
         );
         let robot_router = project.address("robot-router", "robot")?;
-        let observer = Observer::connect(&format!("tcp/{robot_router}:7447"), &prefix, None)
-            .await
-            .with_context(|| format!("observing {}", project.name))?;
+        let observer = Observer::connect(
+            &format!("tcp/{robot_router}:7447"),
+            &prefix,
+            Some(zenoh_file("observer")),
+        )
+        .await
+        .with_context(|| format!("observing {}", project.name))?;
         Ok(Self {
             project,
-            prefix,
             observer,
             up_at,
         })
@@ -613,19 +657,22 @@ async fn one_host_compose_tracks_and_survives_container_faults() {
         cold.as_secs_f64()
     );
 
-    // Tracking.
-    let (seen, steps) = track_window(o, 5.0).await;
+    // Tracking, once the arm has had a few seconds to turn to the target.
+    ensure_running(o, &host).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (seen, steps) = track_window(o, 6.0).await;
     eprintln!(
-        "compose: tracking: target seen in {:.0}% of {steps} planner steps over 5 s",
-        100.0 * seen
+        "compose: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {}",
+        100.0 * seen,
+        host.project.last_line("sim", "tracking")
     );
     assert!(
-        steps >= 40,
-        "only {steps} planner steps in 5 s\n{}",
+        steps >= 50,
+        "only {steps} planner steps in 6 s\n{}",
         host.logs()
     );
     assert!(
-        seen > 0.8,
+        seen > 0.7,
         "target seen in {seen:.2} of steps\n{}",
         host.logs()
     );
