@@ -150,6 +150,26 @@ impl Process {
         self.child.try_wait().ok().flatten()
     }
 
+    /// Resident and peak resident memory (MB), from `/proc/PID/status` (Linux; `None`
+    /// elsewhere or once the process is gone).
+    fn memory_mb(&self) -> Option<(f64, f64)> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        let field = |name: &str| {
+            status
+                .lines()
+                .find_map(|l| l.strip_prefix(name))
+                .and_then(|rest| {
+                    rest.trim()
+                        .trim_end_matches("kB")
+                        .trim()
+                        .parse::<f64>()
+                        .ok()
+                })
+                .map(|kb| kb / 1024.0)
+        };
+        Some((field("VmRSS:")?, field("VmHWM:")?))
+    }
+
     /// SIGTERM, then up to `grace` for a clean exit, then SIGKILL.
     fn stop(&mut self, grace: Duration) {
         if self.exited().is_some() {
@@ -463,6 +483,19 @@ pub fn run(args: Args) -> Result<(), CliError> {
         use std::io::Write as _;
         let _ = std::io::stdout().flush();
     }
+    // Memory before the services stop (the sim node reports its own).
+    let memory: Vec<String> = processes
+        .iter()
+        .skip(1)
+        .filter_map(|p| {
+            p.memory_mb().map(|(rss, peak)| {
+                format!(
+                    "  {:<44} resident {rss:>6.1} MB   peak {peak:>6.1} MB",
+                    p.name
+                )
+            })
+        })
+        .collect();
     for process in processes.iter_mut().rev() {
         process.stop(Duration::from_secs(5));
     }
@@ -496,6 +529,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
         "{}",
         stats_line("newest fused frame's age at the step", &o.frame_age_ms)
     );
+    if !memory.is_empty() {
+        println!("--- memory of each service at the end of the run ---");
+        for line in &memory {
+            println!("{line}");
+        }
+    }
     println!("logs: {}", logs.display());
     match failed {
         Some(reason) => Err(CliError::failure(anyhow!(

@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 
 use sightline_schemas::{JointCommand, WireError, WireMessage};
 
-use crate::motion::{JointLimits, reachable};
+use crate::motion::{JointLimits, reachable, within_one_step};
 
 /// How many accepted `(stamp, seq)` pairs are remembered to tell duplicates from commands
 /// that are merely out of order.
@@ -404,25 +404,20 @@ impl Gate {
         if let Some(from) = resume {
             for (j, l) in from.limits.iter().enumerate() {
                 let target = q[j].clamp(l.lower, l.upper);
-                if !reachable(
-                    from.positions[j],
-                    from.velocities[j],
-                    target,
-                    l.acceleration,
-                    from.horizon_s,
-                    from.tolerance,
-                ) {
+                let (p, v) = (from.positions[j], from.velocities[j]);
+                if !reachable(p, v, target, l.acceleration, from.horizon_s, from.tolerance)
+                    && !within_one_step(p, target, l.velocity, from.horizon_s, from.tolerance)
+                {
                     return Err(fail(reject(
                         DropReason::Unreachable,
                         format!(
-                            "{context}: joint `{}` asks for {:.4} but the arm is at {:.4} ({:.3}/s) and can reach only ±{:.4} of {:.4} within {:.0} ms; start from the measured state",
+                            "{context}: joint `{}` asks for {:.4} but the arm is at {:.4} ({:.3}/s): more than one {:.0} ms step at its speed limit (±{:.4}) away; start from the measured state",
                             self.joint_names[j],
                             target,
-                            from.positions[j],
-                            from.velocities[j],
-                            0.5 * l.acceleration * from.horizon_s * from.horizon_s + from.tolerance,
-                            from.positions[j] + from.velocities[j] * from.horizon_s,
-                            from.horizon_s * 1e3
+                            p,
+                            v,
+                            from.horizon_s * 1e3,
+                            l.velocity * from.horizon_s + from.tolerance,
                         ),
                     )));
                 }
@@ -667,6 +662,14 @@ mod tests {
         // One that starts from the measured state (within 12.5 mrad + 5 mrad).
         let near = command(NOW + MS, 1, [0.51, 0.0, -0.49]);
         assert!(g.check(&near.encode(), NOW, Some(from)).is_ok());
+        // A planner's full step from the measured state: one period at the speed limit
+        // (0.1 rad + 5 mrad) is accepted; the set point stretches it under the
+        // acceleration limit. A hair more is not.
+        let step = command(NOW + 2 * MS, 2, [0.6, 0.0, -0.5]);
+        assert!(g.check(&step.encode(), NOW, Some(from)).is_ok());
+        let beyond = command(NOW + 3 * MS, 3, [0.61, 0.0, -0.5]);
+        let r = g.check(&beyond.encode(), NOW, Some(from)).unwrap_err();
+        assert_eq!(r.reason, DropReason::Unreachable);
     }
 
     #[test]

@@ -316,6 +316,15 @@ pub fn reachable(p: f64, v: f64, target: f64, a: f64, horizon_s: f64, tolerance:
     (target - coast).abs() <= 0.5 * a * horizon_s * horizon_s + tolerance
 }
 
+/// Whether `target` is within one command period of `p` at the joint's velocity limit
+/// `v_max` (within `tolerance`): a command a planner computed from the measured state `p`
+/// (its IK bounds each joint's step by `v_max · T`). From rest such a step takes the set
+/// point longer than `T` under the acceleration limit; the set point stretches it.
+#[inline]
+pub fn within_one_step(p: f64, target: f64, v_max: f64, horizon_s: f64, tolerance: f64) -> bool {
+    (target - p).abs() <= v_max * horizon_s + tolerance
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -221,17 +221,30 @@ fn rate(report: &serde_json::Value, key: &str) -> anyhow::Result<f64> {
         .ok_or_else(|| anyhow!("the sim node's report has no metrics.{key}: {report}"))
 }
 
-/// Joint positions between consecutive states never jump faster than the fastest joint can
-/// move (2.4 rad/s for the iiwa) plus a margin for the states' timing.
+/// Joint positions between consecutive states never jump: each step is within what the
+/// joint's speed limit allows over the states' stamps, plus 10 mrad for the stamps' jitter
+/// (a state is stamped when published, not when its tick ran); and the reported velocities
+/// stay within the limits.
 fn assert_no_jump(states: &[sightline_system_tests::Received<JointState>]) {
+    let model = sightline_robot::iiwa14::model().unwrap();
+    let limits: Vec<f64> = model.joint_limits().iter().map(|l| l.velocity).collect();
     for pair in states.windows(2) {
         let (a, b) = (&pair[0].message, &pair[1].message);
-        let dt_s = ((b.header.stamp_ns - a.header.stamp_ns) as f64 * 1e-9).max(1e-3);
+        let dt_s = (b.header.stamp_ns - a.header.stamp_ns).max(0) as f64 * 1e-9;
         for (i, (qa, qb)) in a.positions.iter().zip(&b.positions).enumerate() {
-            let speed = (qb - qa).abs() / dt_s;
+            let step = (qb - qa).abs();
             assert!(
-                speed <= 2.5,
-                "joint {i} jumped at {speed:.2} rad/s between two states"
+                step <= limits[i] * dt_s + 0.01,
+                "joint {i} jumped {step:.4} rad in {:.1} ms (limit {:.2} rad/s)",
+                dt_s * 1e3,
+                limits[i]
+            );
+        }
+        for (i, v) in b.velocities.iter().enumerate() {
+            assert!(
+                v.abs() <= limits[i] * 1.001,
+                "joint {i} reported {v:.3} rad/s, over its limit {:.2}",
+                limits[i]
             );
         }
     }
