@@ -954,3 +954,262 @@ async fn ensure_running(o: &Observer, host: &OneHost) {
         panic!("{e:#}\n{}", host.logs());
     }
 }
+
+/// The deployment's access control: only the planner's user may put on a robot's command
+/// key. A foreign publisher holding another service's credentials (the cameras'), and one
+/// with none, stream valid commands at the bridge; none reaches it. The same streamer with
+/// the planner's credentials then moves the arm, so the path itself works.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_the_planner_may_command_the_arm() {
+    let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
+    require_docker();
+    remove_orphans();
+    images();
+    let prefix = unique_prefix("acl");
+    let project = Project::new(
+        &["docker-compose.yml"],
+        &[("SIGHTLINE_PREFIX", prefix.clone())],
+    );
+    project
+        .run(
+            &[
+                "up",
+                "-d",
+                "--no-build",
+                "router",
+                "robot-router",
+                "robot-bridge",
+            ],
+            Duration::from_secs(120),
+        )
+        .unwrap();
+    let robot_router = project.address("robot-router", "robot").unwrap();
+    let router = project.address("router", "workstation").unwrap();
+    let observer = Observer::connect(
+        &format!("tcp/{robot_router}:7447"),
+        &prefix,
+        Some(zenoh_file("observer")),
+    )
+    .await
+    .unwrap();
+    observer
+        .wait_mode(
+            "the bridge up",
+            BridgeMode::Stopped,
+            Instant::now(),
+            Duration::from_secs(30),
+        )
+        .await
+        .unwrap();
+    let endpoint = format!("tcp/{router}:7447");
+    let streamer = |config: Option<&str>, id: &str| {
+        let mut args = vec![
+            "-m".to_owned(),
+            "client".into(),
+            "-e".into(),
+            endpoint.clone(),
+            "--prefix".into(),
+            prefix.clone(),
+            "--planner-id".into(),
+            id.into(),
+        ];
+        if let Some(c) = config {
+            args.push("-c".into());
+            args.push(zenoh_file(c).display().to_string());
+        }
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        sightline_system_tests::Service::spawn("command-streamer", &refs).unwrap()
+    };
+    let started = Instant::now();
+    let as_camera = streamer(Some("camera"), "intruder-camera");
+    let anonymous = streamer(None, "intruder-anonymous");
+    as_camera
+        .wait_for_stdout("streaming from", Duration::from_secs(15))
+        .unwrap();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let states = observer.states_between(started, Instant::now());
+    let reached = observer.commands.len();
+    let accepted = states.last().map_or(0, |s| {
+        s.message.commands_accepted + s.message.commands_dropped
+    });
+    let moved = states.iter().any(|s| s.message.mode != BridgeMode::Stopped);
+    eprintln!(
+        "compose ACL: foreign publishers (camera credentials; none) streamed 3 s: {reached} \
+         commands reached the robot side, the bridge accepted or dropped {accepted}, \
+         bridge left Stopped: {moved}"
+    );
+    drop(as_camera);
+    drop(anonymous);
+    assert_eq!(
+        reached, 0,
+        "a foreign publisher's command reached the robot side"
+    );
+    assert_eq!(accepted, 0, "the bridge saw a foreign publisher's command");
+    assert!(!moved, "the arm moved on a foreign publisher's commands");
+    // The control: the planner's credentials do command the arm.
+    let control = Instant::now();
+    let as_planner = streamer(Some("planner"), "planner");
+    let running = observer
+        .wait_mode(
+            "the arm running on the planner's credentials",
+            BridgeMode::Running,
+            control,
+            Duration::from_secs(20),
+        )
+        .await;
+    drop(as_planner);
+    let running = running.unwrap();
+    eprintln!(
+        "compose ACL: with the planner's credentials the arm ran {:.1} s after the streamer started",
+        running.at.duration_since(control).as_secs_f64()
+    );
+    observer.close().await;
+    drop(project);
+}
+
+/// The three-host split: the workstation, the robot PC and the camera box as three compose
+/// projects on three Docker networks, joined only by the Zenoh endpoint of the
+/// workstation's router (published on a host port), tracking the target.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_host_split_tracks_the_target() {
+    let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
+    require_docker();
+    remove_orphans();
+    images();
+    let dir = scratch_dir("split").unwrap();
+    let scenario = small_scenario(&dir).unwrap();
+    check_bridge_start(&scenario).unwrap();
+    let prefix = unique_prefix("split");
+    let port = sightline_system_tests::free_port().unwrap();
+    let relay_port = sightline_system_tests::free_port().unwrap();
+    // The hosts reach the workstation through the Docker host's address.
+    let gateway = docker(
+        &[
+            "network",
+            "inspect",
+            "bridge",
+            "--format",
+            "{{(index .IPAM.Config 0).Gateway}}",
+        ],
+        Duration::from_secs(30),
+    )
+    .unwrap();
+    let mut host_address = gateway.trim().to_owned();
+    if host_address.is_empty() {
+        // The default bridge reports no gateway on some engines: docker0's own address.
+        let ip = run(
+            "ip addr show docker0",
+            Command::new("ip").args(["-4", "-o", "addr", "show", "dev", "docker0"]),
+            Duration::from_secs(10),
+        )
+        .unwrap();
+        host_address = ip
+            .split_whitespace()
+            .skip_while(|w| *w != "inet")
+            .nth(1)
+            .and_then(|a| a.split('/').next())
+            .unwrap_or_default()
+            .to_owned();
+    }
+    assert!(!host_address.is_empty(), "no address of the Docker host");
+    let endpoint = format!("tcp/{host_address}:{relay_port}");
+    let env = [
+        ("SIGHTLINE_PREFIX", prefix.clone()),
+        ("SIGHTLINE_CASE", "s1-0".into()),
+        ("SIGHTLINE_PLANNER_U", "track_occl_col".into()),
+        ("SIGHTLINE_SCENARIO", scenario.display().to_string()),
+        ("SIGHTLINE_WORKSTATION_PORT", port.to_string()),
+        ("SIGHTLINE_WORKSTATION_ENDPOINT", endpoint.clone()),
+    ];
+    let workstation = Project::new(&["hosts/workstation.yml"], &env);
+    let robot_pc = Project::new(&["hosts/robot-pc.yml"], &env);
+    let cameras = Project::new(&["hosts/camera-box.yml"], &env);
+    let up_at = Instant::now();
+    workstation.up().unwrap();
+    // On one machine, Docker forwards nothing between two of its networks, not even to a
+    // published port; a relay on the host (a host process, no container) stands in for the
+    // LAN between the hosts: the robot PC and the camera box connect to the host's address,
+    // the relay to the workstation's router.
+    let router = workstation.address("router", "workstation").unwrap();
+    let lan = sightline_system_tests::Service::spawn(
+        "impaired-link",
+        &[
+            "--listen",
+            &format!("0.0.0.0:{relay_port}"),
+            "--upstream",
+            &format!("{router}:7447"),
+        ],
+    )
+    .unwrap();
+    lan.wait_for_stdout("impaired-link:", Duration::from_secs(10))
+        .unwrap();
+    for p in [&robot_pc, &cameras] {
+        p.up().unwrap();
+    }
+    let robot_router = robot_pc.address("robot-router", "robot").unwrap();
+    let observer = Observer::connect(
+        &format!("tcp/{robot_router}:7447"),
+        &prefix,
+        Some(zenoh_file("observer")),
+    )
+    .await
+    .unwrap();
+    let logs = || {
+        format!(
+            "--- planner ---\n{}\n--- bridge ---\n{}\n--- sim ---\n{}",
+            workstation.logs("planner", 15),
+            robot_pc.logs("robot-bridge", 15),
+            cameras.logs("sim", 5)
+        )
+    };
+    let first = observer
+        .states
+        .wait_for(
+            "the first accepted command",
+            Duration::from_secs(120),
+            None,
+            |s| s.commands_accepted > 0,
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e:#}\n{}", logs()));
+    eprintln!(
+        "compose split: three projects ({}, {}, {}) joined by {endpoint}: first command at \
+         the bridge {:.1} s after the first up",
+        workstation.name,
+        robot_pc.name,
+        cameras.name,
+        first.at.duration_since(up_at).as_secs_f64()
+    );
+    // Each project has its own network and nothing else.
+    for (p, network) in [
+        (&workstation, "workstation"),
+        (&robot_pc, "robot"),
+        (&cameras, "cameras"),
+    ] {
+        let listing = docker(
+            &[
+                "network",
+                "ls",
+                "--filter",
+                &format!("label=com.docker.compose.project={}", p.name),
+                "--format",
+                "{{.Name}}",
+            ],
+            Duration::from_secs(30),
+        )
+        .unwrap();
+        let networks: Vec<&str> = listing.split_whitespace().collect();
+        assert_eq!(networks, vec![p.network(network)], "{}'s networks", p.name);
+    }
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (seen, steps) = track_window(&observer, 6.0).await;
+    eprintln!(
+        "compose split: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {}",
+        100.0 * seen,
+        cameras.last_line("sim", "tracking")
+    );
+    assert!(steps >= 50, "only {steps} planner steps in 6 s\n{}", logs());
+    assert!(seen > 0.7, "target seen in {seen:.2} of steps\n{}", logs());
+    observer.close().await;
+    drop((cameras, robot_pc, lan, workstation));
+}
