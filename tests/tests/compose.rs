@@ -624,15 +624,28 @@ impl OneHost {
     }
 }
 
+/// The tests' async runtime (each test takes the machine first, then runs on it).
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
 fn scratch_dir(test: &str) -> anyhow::Result<PathBuf> {
     let dir = std::env::temp_dir().join(format!("sightline-compose-{test}-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     Ok(dir)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn one_host_compose_tracks_and_survives_container_faults() {
+#[test]
+fn one_host_compose_tracks_and_survives_container_faults() {
     let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
+    runtime().block_on(one_host_compose_tracks_and_survives_container_faults_body());
+}
+
+async fn one_host_compose_tracks_and_survives_container_faults_body() {
     require_docker();
     remove_orphans();
     let images = images();
@@ -959,9 +972,13 @@ async fn ensure_running(o: &Observer, host: &OneHost) {
 /// key. A foreign publisher holding another service's credentials (the cameras'), and one
 /// with none, stream valid commands at the bridge; none reaches it. The same streamer with
 /// the planner's credentials then moves the arm, so the path itself works.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn only_the_planner_may_command_the_arm() {
+#[test]
+fn only_the_planner_may_command_the_arm() {
     let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
+    runtime().block_on(only_the_planner_may_command_the_arm_body());
+}
+
+async fn only_the_planner_may_command_the_arm_body() {
     require_docker();
     remove_orphans();
     images();
@@ -1070,9 +1087,13 @@ async fn only_the_planner_may_command_the_arm() {
 /// The three-host split: the workstation, the robot PC and the camera box as three compose
 /// projects on three Docker networks, joined only by the Zenoh endpoint of the
 /// workstation's router (published on a host port), tracking the target.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn three_host_split_tracks_the_target() {
+#[test]
+fn three_host_split_tracks_the_target() {
     let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
+    runtime().block_on(three_host_split_tracks_the_target_body());
+}
+
+async fn three_host_split_tracks_the_target_body() {
     require_docker();
     remove_orphans();
     images();
