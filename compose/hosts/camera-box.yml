@@ -30,6 +30,14 @@ services:
     volumes:
       - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
       - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/sightline-probe", "health", "-c", "/config/zenoh/health.json5",
+             "-m", "client", "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
+             "--prefix", "${SIGHTLINE_PREFIX:-sightline}", "--alive", "simulator/sim", "--timeout-ms", "3000"]
+      interval: 15s
+      timeout: 5s
+      retries: 3
+      start_period: 10s
 
   camera-wrist:
     <<: *service
@@ -43,6 +51,14 @@ services:
       - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
       - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
       - ../config/camera-wrist.toml:/config/camera.toml:ro
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/sightline-probe", "health", "-c", "/config/zenoh/health.json5",
+             "-m", "client", "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
+             "--prefix", "${SIGHTLINE_PREFIX:-sightline}", "--alive", "camera/wrist", "--timeout-ms", "3000"]
+      interval: 15s
+      timeout: 5s
+      retries: 3
+      start_period: 10s
 
   camera-external:
     <<: *service
@@ -56,6 +72,14 @@ services:
       - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
       - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
       - ../config/camera-external.toml:/config/camera.toml:ro
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/sightline-probe", "health", "-c", "/config/zenoh/health.json5",
+             "-m", "client", "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
+             "--prefix", "${SIGHTLINE_PREFIX:-sightline}", "--alive", "camera/external", "--timeout-ms", "3000"]
+      interval: 15s
+      timeout: 5s
+      retries: 3
+      start_period: 10s
 
 networks:
   cameras: {}
