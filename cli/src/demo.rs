@@ -36,6 +36,11 @@ pub struct Args {
     /// The configuration of U: track_occl, track_occl_col, track_occl_reach or all.
     #[arg(long, default_value = "all")]
     u: String,
+    /// Both cameras' resolution, keeping their fields of view. The paper's 640x480 makes
+    /// the cameras' rendering and the planner's fusion saturate 2 cores in real time (steps
+    /// then miss their period and the bridge's watchdog stops the arm); 320x240 fits.
+    #[arg(long, default_value = "320x240")]
+    resolution: String,
     /// Keep every process's log in this folder [default: a fresh temporary folder].
     #[arg(long, value_name = "DIR")]
     logs: Option<PathBuf>,
@@ -243,7 +248,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
             args.duration
         )));
     }
-    let scenario = ScenarioFile::paper();
+    let (width, height) =
+        crate::eval::parse_resolution(&args.resolution).map_err(CliError::usage)?;
+    let scenario = ScenarioFile::paper()
+        .with_resolution(width, height)
+        .map_err(CliError::usage)?;
     let initial_joints = scenario
         .robot
         .initial_joints_rad
@@ -266,12 +275,23 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .context("locating the sightline binary")
         .map_err(CliError::failure)?;
     let sim_json = logs.join("sim-node.json");
+    // The world and the cameras read the same scenario file.
+    let scenario_path = logs.join("scenario.toml");
+    let scenario_text = toml::to_string(&scenario)
+        .context("writing the scenario")
+        .map_err(CliError::failure)?;
+    std::fs::write(&scenario_path, scenario_text)
+        .with_context(|| format!("writing {}", scenario_path.display()))
+        .map_err(CliError::failure)?;
+    let scenario_arg = scenario_path.display().to_string();
     println!(
-        "demo: case {} seed {} for {:.0} s, U = {}; logs in {}",
+        "demo: case {} seed {} for {:.0} s, U = {}, cameras {}x{}; logs in {}",
         args.scenario,
         args.seed,
         args.duration,
         args.u,
+        width,
+        height,
         logs.display()
     );
 
@@ -304,6 +324,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
         &sightline,
         &[
             "sim-node".to_owned(),
+            "--scenario".into(),
+            scenario_arg.clone(),
             "--case".into(),
             args.scenario.clone(),
             "--seed".into(),
@@ -340,7 +362,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         processes.push(Process::spawn(
             name,
             &dir.join("edge-camera"),
-            &spoke(&["--camera-id", camera]),
+            &spoke(&["--camera-id", camera, "--scenario", &scenario_arg]),
             &logs,
         )?);
     }

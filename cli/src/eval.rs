@@ -123,7 +123,7 @@ fn parse_range(text: &str) -> anyhow::Result<Range> {
     Ok(Range::new(a.trim().parse()?, b.trim().parse()?))
 }
 
-fn parse_resolution(text: &str) -> anyhow::Result<(u32, u32)> {
+pub(crate) fn parse_resolution(text: &str) -> anyhow::Result<(u32, u32)> {
     let (w, h) = text
         .split_once(['x', 'X'])
         .ok_or_else(|| anyhow!("expected WxH, got {text:?}"))?;

@@ -65,6 +65,8 @@ pub struct ArmState {
     pub stamp_ns: i64,
     pub received_ns: i64,
     pub positions: Vec<f64>,
+    /// Measured velocities in the same order (zeros when the state carries none).
+    pub velocities: Vec<f64>,
 }
 
 /// Everything heard so far.
@@ -151,9 +153,13 @@ impl Inputs {
             e.to_string()
         })?;
         let mut positions = Vec::with_capacity(self.joint_names.len());
+        let mut velocities = Vec::with_capacity(self.joint_names.len());
         for name in &self.joint_names {
             match state.joint_names.iter().position(|n| n == name) {
-                Some(i) => positions.push(state.positions[i]),
+                Some(i) => {
+                    positions.push(state.positions[i]);
+                    velocities.push(state.velocities.get(i).copied().unwrap_or(0.0));
+                }
                 None => {
                     self.counters.state_joint_mismatch += 1;
                     return Err(format!(
@@ -176,6 +182,7 @@ impl Inputs {
             stamp_ns: state.header.stamp_ns,
             received_ns,
             positions,
+            velocities,
         };
         self.new_states.push(arm.clone());
         self.latest_state = Some(arm);

@@ -347,6 +347,11 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let reach = reachability(&settings, &model)?;
     let joint_names = model.dof_names();
     let base_link = model.base_link().to_owned();
+    let limits: Vec<(f64, f64, f64)> = model
+        .joint_limits()
+        .iter()
+        .map(|l| (l.lower, l.upper, l.acceleration))
+        .collect();
     let mut planner = Planner::new(model, settings.planner.clone(), reach).map_err(input_error)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -698,11 +703,23 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         }
         summary.add(&out);
 
-        if let Command::Move {
-            positions,
-            velocities,
-        } = &out.command
+        // A hold is a command too: stop where braking at the acceleration limit ends, at
+        // rest. Sending nothing would leave the bridge's watchdog to stop the arm and make
+        // the next move pass its resume check; the lock-step simulator's arm holds the
+        // same way (`ArmCommand::Hold`).
+        let held;
+        let command = match &out.command {
+            Command::Move {
+                positions,
+                velocities,
+            } => (positions, velocities),
+            Command::Hold => {
+                held = hold_command(&latest.positions, &latest.velocities, &limits);
+                (&held.0, &held.1)
+            }
+        };
         {
+            let (positions, velocities) = command;
             let command = JointCommand {
                 header: Header::new(now, seq, base_link.as_str()),
                 planner_id: settings.planner_id.clone(),
@@ -742,6 +759,25 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         .block_on(async { session.close().await })
         .map_err(|e| runtime_error(anyhow::anyhow!("{e}")))?;
     Ok(())
+}
+
+/// Where the arm comes to rest braking at each joint's acceleration limit from `q` at
+/// `qd` (inside the position limits), at zero velocity.
+fn hold_command(q: &[f64], qd: &[f64], limits: &[(f64, f64, f64)]) -> (Vec<f64>, Vec<f64>) {
+    let positions = q
+        .iter()
+        .zip(qd)
+        .zip(limits)
+        .map(|((&p, &v), &(lower, upper, a))| {
+            let braking = if a > 0.0 {
+                v * v.abs() / (2.0 * a)
+            } else {
+                0.0
+            };
+            (p + braking).clamp(lower.min(p), upper.max(p))
+        })
+        .collect();
+    (positions, vec![0.0; q.len()])
 }
 
 /// Counts over a few seconds of steps, for the log.
