@@ -179,7 +179,14 @@ struct Images {
     sizes: Vec<(String, u64)>,
 }
 
-const IMAGE_NAMES: [&str; 5] = ["router", "sim", "edge-camera", "planner", "robot-bridge"];
+const IMAGE_NAMES: [&str; 6] = [
+    "router",
+    "sim",
+    "edge-camera",
+    "planner",
+    "robot-bridge",
+    "impaired-link",
+];
 
 fn image_id(image: &str) -> Option<String> {
     docker(
