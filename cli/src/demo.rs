@@ -41,6 +41,10 @@ pub struct Args {
     /// then miss their period and the bridge's watchdog stops the arm); 320x240 fits.
     #[arg(long, default_value = "320x240")]
     resolution: String,
+    /// When the planner steps: `clock` (a fixed 20 Hz, the default) or `frame` (on a new
+    /// depth frame, at most at 20 Hz, at least every period).
+    #[arg(long, default_value = "clock")]
+    trigger: String,
     /// Keep every process's log in this folder [default: a fresh temporary folder].
     #[arg(long, value_name = "DIR")]
     logs: Option<PathBuf>,
@@ -284,6 +288,17 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .with_context(|| format!("writing {}", scenario_path.display()))
         .map_err(CliError::failure)?;
     let scenario_arg = scenario_path.display().to_string();
+    if !matches!(args.trigger.as_str(), "clock" | "frame") {
+        return Err(CliError::usage(anyhow!(
+            "--trigger {:?}: expected clock or frame",
+            args.trigger
+        )));
+    }
+    let planner_settings = logs.join("planner.toml");
+    std::fs::write(&planner_settings, format!("trigger = {:?}\n", args.trigger))
+        .with_context(|| format!("writing {}", planner_settings.display()))
+        .map_err(CliError::failure)?;
+    let planner_settings = planner_settings.display().to_string();
     println!(
         "demo: case {} seed {} for {:.0} s, U = {}, cameras {}x{}; logs in {}",
         args.scenario,
@@ -369,7 +384,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     processes.push(Process::spawn(
         "planner-service",
         &dir.join("planner-service"),
-        &spoke(&["--u", &args.u]),
+        &spoke(&["--u", &args.u, "--settings", &planner_settings]),
         &logs,
     )?);
 
