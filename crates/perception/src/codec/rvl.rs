@@ -64,13 +64,10 @@ impl<'a> NibbleWriter<'a> {
     /// every nibble but the last.
     #[inline(always)]
     fn put_vle(&mut self, value: u32) {
-        if value < 8 {
-            self.put_bits(u64::from(value), 4);
-            return;
-        }
-        if value < 64 {
-            // Two nibbles: low three bits (with "more"), then the next three.
-            self.put_bits(u64::from(((value & 0x7) | 0x8) << 4 | (value >> 3)), 8);
+        // Up to three nibbles from the table: no data-dependent branch for the common
+        // small deltas of noisy depth.
+        if let Some(&entry) = VLE_ENCODE.get(value as usize) {
+            self.put_bits(u64::from(entry & 0xFFFF), entry >> 16);
             return;
         }
         let mut rest = value;
@@ -103,6 +100,60 @@ impl<'a> NibbleWriter<'a> {
             self.out.extend_from_slice(&word.to_le_bytes());
         }
     }
+}
+
+/// The codes of the values below 512 (at most three nibbles): `code | bit_count << 16`,
+/// the first nibble highest in `code`.
+static VLE_ENCODE: [u32; 512] = build_vle_encode();
+
+const fn build_vle_encode() -> [u32; 512] {
+    let mut table = [0u32; 512];
+    let mut value = 0;
+    while value < 512 {
+        let mut rest = value as u32;
+        let mut code = 0u32;
+        let mut count = 0u32;
+        loop {
+            let mut nibble = rest & 0x7;
+            rest >>= 3;
+            if rest != 0 {
+                nibble |= 0x8;
+            }
+            code = (code << 4) | nibble;
+            count += 4;
+            if rest == 0 {
+                break;
+            }
+        }
+        table[value] = code | (count << 16);
+        value += 1;
+    }
+    table
+}
+
+/// The values of every 12-bit prefix (three nibbles) that holds a whole code:
+/// `value | nibbles_used << 12`; 0 where the code runs past three nibbles.
+static VLE_DECODE: [u16; 4096] = build_vle_decode();
+
+const fn build_vle_decode() -> [u16; 4096] {
+    let mut table = [0u16; 4096];
+    let mut prefix = 0;
+    while prefix < 4096 {
+        let n0 = (prefix >> 8) as u16;
+        let n1 = ((prefix >> 4) & 0xF) as u16;
+        let n2 = (prefix & 0xF) as u16;
+        table[prefix] = if n0 & 0x8 == 0 {
+            n0 | (1 << 12)
+        } else if n1 & 0x8 == 0 {
+            (n0 & 0x7) | (n1 << 3) | (2 << 12)
+        } else if n2 & 0x8 == 0 {
+            (n0 & 0x7) | ((n1 & 0x7) << 3) | (n2 << 6) | (3 << 12)
+        } else {
+            0
+        };
+        prefix += 1;
+    }
+    table
 }
 
 /// Zig-zag maps a signed delta to an unsigned value (0, -1, 1, -2, ... → 0, 1, 2, 3, ...).
@@ -248,17 +299,13 @@ impl<S: WordSource> NibbleReader<'_, S> {
                 Ok(value)
             };
         }
-        let first = (self.acc >> 60) as u32;
-        if first & 0x8 == 0 {
-            self.acc <<= 4;
-            self.bits -= 4;
-            return Ok(first);
-        }
-        let second = ((self.acc >> 56) & 0xF) as u32;
-        if second & 0x8 == 0 {
-            self.acc <<= 8;
-            self.bits -= 8;
-            return Ok((first & 0x7) | (second << 3));
+        // A code of up to three nibbles, from the table.
+        let entry = VLE_DECODE[(self.acc >> 52) as usize];
+        if entry != 0 {
+            let used = u32::from(entry >> 12) * 4;
+            self.acc <<= used;
+            self.bits -= used;
+            return Ok(u32::from(entry & 0xFFF));
         }
         let mut value = 0u32;
         for i in 0..6 {
