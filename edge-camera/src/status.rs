@@ -46,7 +46,16 @@ impl Throttle {
 /// Resident and peak resident memory of this process (MB), from `/proc/self/status`
 /// (`VmRSS`, `VmHWM`); `None` where that file does not exist.
 pub fn resident_memory_mb() -> Option<(f64, f64)> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    memory_from_status("/proc/self/status")
+}
+
+/// The same for another process: `/proc/PID/status`; `None` once it is gone or off Linux.
+pub fn process_memory_mb(pid: u32) -> Option<(f64, f64)> {
+    memory_from_status(&format!("/proc/{pid}/status"))
+}
+
+fn memory_from_status(path: &str) -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string(path).ok()?;
     let field = |name: &str| -> Option<f64> {
         let line = status.lines().find(|l| l.starts_with(name))?;
         let kb: f64 = line[name.len()..]
@@ -81,6 +90,8 @@ mod tests {
     fn resident_memory_is_read_on_linux() {
         if cfg!(target_os = "linux") {
             let (rss, peak) = resident_memory_mb().expect("/proc/self/status");
+            assert!(rss > 0.0 && peak >= rss * 0.5, "{rss} {peak}");
+            let (rss, peak) = process_memory_mb(std::process::id()).expect("/proc/PID/status");
             assert!(rss > 0.0 && peak >= rss * 0.5, "{rss} {peak}");
         }
     }
