@@ -15,6 +15,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
+use sightline_eval::quantile;
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus, WireMessage};
 use sightline_sim::{Case, ScenarioFile};
 
@@ -159,24 +160,9 @@ impl Process {
         self.child.try_wait().ok().flatten()
     }
 
-    /// Resident and peak resident memory (MB), from `/proc/PID/status` (Linux; `None`
-    /// elsewhere or once the process is gone).
+    /// Resident and peak resident memory (MB), while it runs.
     fn memory_mb(&self) -> Option<(f64, f64)> {
-        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
-        let field = |name: &str| {
-            status
-                .lines()
-                .find_map(|l| l.strip_prefix(name))
-                .and_then(|rest| {
-                    rest.trim()
-                        .trim_end_matches("kB")
-                        .trim()
-                        .parse::<f64>()
-                        .ok()
-                })
-                .map(|kb| kb / 1024.0)
-        };
-        Some((field("VmRSS:")?, field("VmHWM:")?))
+        edge_camera::status::process_memory_mb(self.child.id())
     }
 
     /// SIGTERM, then up to `grace` for a clean exit, then SIGKILL.
@@ -222,26 +208,18 @@ struct Observed {
     commands: u64,
 }
 
-fn percentile(values: &[f64], p: f64) -> Option<f64> {
+fn stats_line(name: &str, values: &[f64]) -> String {
     let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     if sorted.is_empty() {
-        return None;
+        return format!("  {name:<44} no samples");
     }
     sorted.sort_by(f64::total_cmp);
-    let index = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted.get(index).copied()
-}
-
-fn stats_line(name: &str, values: &[f64]) -> String {
-    match (percentile(values, 0.5), percentile(values, 0.99)) {
-        (Some(median), Some(p99)) => {
-            format!(
-                "  {name:<44} median {median:>7.2} ms   p99 {p99:>7.2} ms   ({} samples)",
-                values.len()
-            )
-        }
-        _ => format!("  {name:<44} no samples"),
-    }
+    format!(
+        "  {name:<44} median {:>7.2} ms   p99 {:>7.2} ms   ({} samples)",
+        quantile(&sorted, 0.5),
+        quantile(&sorted, 0.99),
+        values.len()
+    )
 }
 
 pub fn run(args: Args) -> Result<(), CliError> {

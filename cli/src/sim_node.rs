@@ -19,6 +19,7 @@ use anyhow::{Context, anyhow};
 use edge_camera::status::resident_memory_mb;
 use edge_camera::wire::{WORLD_FRAME, world_state_from_world};
 use serde::Serialize;
+use sightline_eval::quantile;
 use sightline_schemas::keys::Role;
 use sightline_schemas::{Header, Keys, WireMessage};
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation, World};
@@ -452,6 +453,7 @@ async fn serve(
         eprintln!("sim-node: closing the zenoh session: {e}");
     }
     let score = shared.lock().score();
+    tick_us.sort_by(f64::total_cmp);
     Ok(Report {
         case: case.name(),
         seed: args.seed,
@@ -469,20 +471,10 @@ async fn serve(
         world_states_published: published,
         publish_errors,
         peak_rss_mb: resident_memory_mb().map(|(_, peak)| peak),
-        tick_us_median: quantile(&mut tick_us, 0.5),
-        tick_us_p99: quantile(&mut tick_us, 0.99),
+        tick_us_median: quantile(&tick_us, 0.5),
+        tick_us_p99: quantile(&tick_us, 0.99),
         score,
     })
-}
-
-/// The `q` quantile of `values` (0 when empty).
-fn quantile(values: &mut [f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    values.sort_by(f64::total_cmp);
-    let index = ((values.len() - 1) as f64 * q).round() as usize;
-    values[index.min(values.len() - 1)]
 }
 
 fn print_report(r: &Report) {

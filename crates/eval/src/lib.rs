@@ -26,7 +26,7 @@ pub use planner::{
 };
 pub use report::{
     MethodSettings, Row, RowDiagnostics, RowNumbers, Summary, format_diagnostics, format_stages,
-    format_tables, paper_numbers, summarize,
+    format_tables, paper_numbers, quantile, summarize,
 };
 pub use run::{EvalError, EvalPlan, EvalRun, RunOptions, TestResult, run_plan, run_test};
 

@@ -162,7 +162,9 @@ pub struct Summary {
     pub method: MethodSettings,
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
+/// The `q` quantile of ascending `sorted` values, at the rounded linear index (0 when
+/// empty): the convention of every median and p99 the evaluation and the demo print.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
     }
