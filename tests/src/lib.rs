@@ -21,7 +21,7 @@
 
 use std::future::{Future, IntoFuture};
 use std::io::{BufRead, BufReader, Read};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -77,6 +77,25 @@ pub fn free_port() -> anyhow::Result<u16> {
 /// A Zenoh endpoint on a free loopback port.
 pub fn free_endpoint() -> anyhow::Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", free_port()?))
+}
+
+/// A scratch folder of this test process, `sightline-<test>-<pid>` under the temporary
+/// folder (created if missing).
+pub fn scratch_dir(test: &str) -> anyhow::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("sightline-{test}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
+}
+
+/// The paper's scenario with both cameras at 320×240 (fields of view kept), written to
+/// `dir/scenario-320x240.toml`: what five debug-built processes can render and fuse in real
+/// time on 2 cores.
+pub fn small_scenario(dir: &Path) -> anyhow::Result<PathBuf> {
+    let scenario = sightline_sim::ScenarioFile::paper().with_resolution(320, 240)?;
+    let path = dir.join("scenario-320x240.toml");
+    std::fs::write(&path, toml::to_string(&scenario)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
 }
 
 /// A key prefix no other test uses, so parallel tests never see each other's traffic.

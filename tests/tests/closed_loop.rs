@@ -16,36 +16,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, ensure};
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
-use sightline_system_tests::{Hub, Recorder, Service, WAIT, unique_prefix, within};
+use sightline_system_tests::{
+    Hub, Recorder, Service, WAIT, scratch_dir, small_scenario, unique_prefix, within,
+};
 
 const ROBOT: &str = "iiwa";
 const PLANNER: &str = "planner";
 
 /// One closed loop at a time: each is five processes on a 2-core machine.
 static MACHINE: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-/// The paper's scenario at 320×240.
-fn small_scenario(dir: &Path) -> anyhow::Result<PathBuf> {
-    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
-    let text =
-        std::fs::read_to_string(&paper).with_context(|| format!("reading {}", paper.display()))?;
-    ensure!(
-        text.matches("width_px = 640").count() == 2,
-        "the scenario's cameras changed size"
-    );
-    let text = text
-        .replace("width_px = 640", "width_px = 320")
-        .replace("height_px = 480", "height_px = 240");
-    let path = dir.join("scenario-320x240.toml");
-    std::fs::write(&path, text)?;
-    Ok(path)
-}
-
-fn scratch_dir(test: &str) -> anyhow::Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!("sightline-{test}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    Ok(dir)
-}
 
 /// The processes of one loop, and the test's recorders of its streams.
 struct Loop {

@@ -24,7 +24,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail, ensure};
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
-use sightline_system_tests::{Received, Recorder, target_dir, unique_prefix, within};
+use sightline_system_tests::{
+    Received, Recorder, scratch_dir, small_scenario, target_dir, unique_prefix, within,
+};
 use sightline_transport::zenoh::Session;
 use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs};
 
@@ -244,23 +246,6 @@ fn images() -> &'static Images {
         Ok(images) => images,
         Err(e) => panic!("building the images failed: {e}"),
     }
-}
-
-/// The paper's scenario at 320×240, in `dir`.
-fn small_scenario(dir: &Path) -> anyhow::Result<PathBuf> {
-    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper.toml");
-    let text =
-        std::fs::read_to_string(&paper).with_context(|| format!("reading {}", paper.display()))?;
-    ensure!(
-        text.matches("width_px = 640").count() == 2,
-        "the scenario's cameras changed size"
-    );
-    let text = text
-        .replace("width_px = 640", "width_px = 320")
-        .replace("height_px = 480", "height_px = 240");
-    let path = dir.join("scenario-320x240.toml");
-    std::fs::write(&path, text)?;
-    Ok(path)
 }
 
 /// The simulated arm's start in `compose/config/bridge.toml` is the scenario's start.
@@ -485,6 +470,31 @@ impl Observer {
     }
 
     /// Waits for a bridge state in `mode` received after `since`.
+    /// After a fault at `fault`, undone at `undone` (`what`): the bridge is `Running` again
+    /// within a minute, and no joint jumped from the fault to a second after it resumed.
+    async fn resumes_without_jump(
+        &self,
+        what: &str,
+        fault: Instant,
+        undone: Instant,
+    ) -> anyhow::Result<()> {
+        let resumed = self
+            .wait_mode(
+                "the arm running again",
+                BridgeMode::Running,
+                undone,
+                Duration::from_secs(60),
+            )
+            .await?;
+        eprintln!(
+            "compose fault: {what}: bridge Running {:.1} s later",
+            resumed.at.duration_since(undone).as_secs_f64()
+        );
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        assert_no_jump(what, &self.states_between(fault, Instant::now()));
+        Ok(())
+    }
+
     async fn wait_mode(
         &self,
         what: &str,
@@ -640,12 +650,6 @@ fn runtime() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
-fn scratch_dir(test: &str) -> anyhow::Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!("sightline-compose-{test}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    Ok(dir)
-}
-
 #[test]
 fn one_host_compose_tracks_and_survives_container_faults() {
     let _machine = DOCKER.lock().unwrap_or_else(|e| e.into_inner());
@@ -659,7 +663,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     for (image, size) in &images.sizes {
         eprintln!("compose: image {image}: {:.1} MB", mb(*size));
     }
-    let dir = scratch_dir("one-host").unwrap();
+    let dir = scratch_dir("compose-one-host").unwrap();
     let host = OneHost::start(
         "one-host",
         &dir,
@@ -732,21 +736,9 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     );
     host.project.start("planner").unwrap_or_else(|e| fail(e));
     let restarted = Instant::now();
-    let resumed = o
-        .wait_mode(
-            "the arm running again",
-            BridgeMode::Running,
-            restarted,
-            Duration::from_secs(60),
-        )
+    o.resumes_without_jump("planner restarted (docker start)", killed, restarted)
         .await
         .unwrap_or_else(|e| fail(e));
-    eprintln!(
-        "compose fault: planner restarted: bridge Running {:.1} s after docker start",
-        resumed.at.duration_since(restarted).as_secs_f64()
-    );
-    tokio::time::sleep(Duration::from_secs(1)).await;
-    assert_no_jump("planner restart", &o.states_between(killed, Instant::now()));
 
     // Fault 2: docker kill the external camera.
     o.statuses
@@ -849,21 +841,9 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     )
     .unwrap_or_else(|e| fail(e));
     let joined = Instant::now();
-    let resumed = o
-        .wait_mode(
-            "the arm running again",
-            BridgeMode::Running,
-            joined,
-            Duration::from_secs(60),
-        )
+    o.resumes_without_jump("network reconnected", cut, joined)
         .await
         .unwrap_or_else(|e| fail(e));
-    eprintln!(
-        "compose fault: network reconnected: bridge Running {:.1} s later",
-        resumed.at.duration_since(joined).as_secs_f64()
-    );
-    tokio::time::sleep(Duration::from_secs(1)).await;
-    assert_no_jump("network return", &o.states_between(cut, Instant::now()));
 
     // Fault 4: 100 ms more latency each way and 5% packet loss on the robot PC's link.
     ensure_running(o, &host).await;
@@ -1104,7 +1084,7 @@ async fn three_host_split_tracks_the_target_body() {
     require_docker();
     remove_orphans();
     images();
-    let dir = scratch_dir("split").unwrap();
+    let dir = scratch_dir("compose-split").unwrap();
     let scenario = small_scenario(&dir).unwrap();
     check_bridge_start(&scenario).unwrap();
     let prefix = unique_prefix("split");
