@@ -54,6 +54,41 @@ pub enum CameraMount {
     },
 }
 
+impl CameraMount {
+    /// The mount a scenario's camera spec describes, with the model's index of the link
+    /// it rides on (`None` for a world-fixed camera); `Err(link)` when the model has no
+    /// link of that name.
+    pub fn from_spec(
+        spec: &MountSpec,
+        model: &RobotModel,
+    ) -> Result<(CameraMount, Option<usize>), String> {
+        Ok(match spec {
+            MountSpec::World {
+                position_m,
+                look_at_m,
+            } => (
+                CameraMount::World {
+                    world_from_camera: look_at(
+                        &Point3::from(*position_m),
+                        &Point3::from(*look_at_m),
+                    ),
+                },
+                None,
+            ),
+            MountSpec::RobotLink { link } => {
+                let index = model.link_index(link).map_err(|_| link.clone())?;
+                (
+                    CameraMount::RobotLink {
+                        link: link.clone(),
+                        link_from_camera: Isometry3::identity(),
+                    },
+                    Some(index),
+                )
+            }
+        })
+    }
+}
+
 /// One encoded depth frame, as the wire's `DepthFrame` carries it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EncodedFrame {
@@ -230,39 +265,16 @@ impl Simulation {
             .into_iter()
             .enumerate()
         {
-            let (mount, link_index) = match &spec.mount {
-                MountSpec::World {
-                    position_m,
-                    look_at_m,
-                } => (
-                    CameraMount::World {
-                        world_from_camera: look_at(
-                            &Point3::from(*position_m),
-                            &Point3::from(*look_at_m),
-                        ),
-                    },
-                    None,
-                ),
-                MountSpec::RobotLink { link } => {
-                    let link_index =
-                        model
-                            .link_index(link)
-                            .map_err(|_| SimError::UnknownMountLink {
-                                camera: spec.id.clone(),
-                                link: link.clone(),
-                            })?;
-                    if index == 0 {
-                        wrist = cameras.len();
+            let (mount, link_index) =
+                CameraMount::from_spec(&spec.mount, &model).map_err(|link| {
+                    SimError::UnknownMountLink {
+                        camera: spec.id.clone(),
+                        link,
                     }
-                    (
-                        CameraMount::RobotLink {
-                            link: link.clone(),
-                            link_from_camera: Isometry3::identity(),
-                        },
-                        Some(link_index),
-                    )
-                }
-            };
+                })?;
+            if index == 0 && link_index.is_some() {
+                wrist = cameras.len();
+            }
             cameras.push(SimCamera {
                 id: spec.id.clone(),
                 mount,

@@ -14,8 +14,7 @@ use nalgebra::{Isometry3, Point3};
 use sightline_perception::RangeLimits;
 use sightline_robot::{Capsule, RobotError, RobotModel};
 use sightline_sim::detect::CameraView;
-use sightline_sim::render::look_at;
-use sightline_sim::scenario::{CameraSpec, MountSpec};
+use sightline_sim::scenario::CameraSpec;
 use sightline_sim::world::{Stream, rng_stream};
 use sightline_sim::{
     Body, CameraMount, Case, DepthSensor, DetectorInput, GeometricDetector, MarkerDetector,
@@ -91,36 +90,12 @@ impl SimSource {
                 known: specs.iter().map(|s| s.id.clone()).collect(),
             })?;
         let model = sightline_sim::load_robot(file, repo_root)?;
-        let (mount, link_index) = match &spec.mount {
-            MountSpec::World {
-                position_m,
-                look_at_m,
-            } => (
-                CameraMount::World {
-                    world_from_camera: look_at(
-                        &Point3::from(*position_m),
-                        &Point3::from(*look_at_m),
-                    ),
-                },
-                None,
-            ),
-            MountSpec::RobotLink { link } => {
-                let index =
-                    model
-                        .link_index(link)
-                        .map_err(|_| SimSourceError::UnknownMountLink {
-                            camera: spec.id.clone(),
-                            link: link.clone(),
-                        })?;
-                (
-                    CameraMount::RobotLink {
-                        link: link.clone(),
-                        link_from_camera: Isometry3::identity(),
-                    },
-                    Some(index),
-                )
+        let (mount, link_index) = CameraMount::from_spec(&spec.mount, &model).map_err(|link| {
+            SimSourceError::UnknownMountLink {
+                camera: spec.id.clone(),
+                link,
             }
-        };
+        })?;
         let detect = match settings.source.sim.markers {
             MarkerMode::Geometric => true,
             MarkerMode::None => false,
