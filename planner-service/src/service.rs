@@ -17,7 +17,7 @@ use sightline_planner::{
     StepOutput, TargetSighting, UConfiguration,
 };
 use sightline_reach::{BuildConfig, ChainId, PlacedMap, Progress, ReachabilityMap, cache};
-use sightline_robot::{LoadOptions, RobotModel, iiwa14};
+use sightline_robot::{JointLimit, LoadOptions, RobotModel, iiwa14};
 use sightline_schemas::keys::Role;
 use sightline_schemas::{
     DepthCodec, DepthFrame, Header, IkOutcome, JointCommand, Keys, ObjectiveTerms, PlannerStatus,
@@ -347,11 +347,6 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let reach = reachability(&settings, &model)?;
     let joint_names = model.dof_names();
     let base_link = model.base_link().to_owned();
-    let limits: Vec<(f64, f64, f64)> = model
-        .joint_limits()
-        .iter()
-        .map(|l| (l.lower, l.upper, l.acceleration))
-        .collect();
     let mut planner = Planner::new(model, settings.planner.clone(), reach).map_err(input_error)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -714,7 +709,11 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 velocities,
             } => (positions, velocities),
             Command::Hold => {
-                held = hold_command(&latest.positions, &latest.velocities, &limits);
+                held = hold_command(
+                    &latest.positions,
+                    &latest.velocities,
+                    planner.model().joint_limits(),
+                );
                 (&held.0, &held.1)
             }
         };
@@ -763,18 +762,19 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
 
 /// Where the arm comes to rest braking at each joint's acceleration limit from `q` at
 /// `qd` (inside the position limits), at zero velocity.
-fn hold_command(q: &[f64], qd: &[f64], limits: &[(f64, f64, f64)]) -> (Vec<f64>, Vec<f64>) {
+fn hold_command(q: &[f64], qd: &[f64], limits: &[JointLimit]) -> (Vec<f64>, Vec<f64>) {
     let positions = q
         .iter()
         .zip(qd)
         .zip(limits)
-        .map(|((&p, &v), &(lower, upper, a))| {
+        .map(|((&p, &v), l)| {
+            let a = l.acceleration;
             let braking = if a > 0.0 {
                 v * v.abs() / (2.0 * a)
             } else {
                 0.0
             };
-            (p + braking).clamp(lower.min(p), upper.max(p))
+            (p + braking).clamp(l.lower.min(p), l.upper.max(p))
         })
         .collect();
     (positions, vec![0.0; q.len()])
@@ -817,5 +817,38 @@ impl std::fmt::Display for Summary {
             self.frames,
             median / 1000.0
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use sightline_robot::JointKind;
+
+    use super::*;
+
+    fn limit(lower: f64, upper: f64, acceleration: f64) -> JointLimit {
+        JointLimit {
+            joint: "j".into(),
+            kind: JointKind::Revolute,
+            lower,
+            upper,
+            velocity: 2.0,
+            acceleration,
+        }
+    }
+
+    /// A hold brakes to rest where v²/2a ends, in the direction of motion, inside the limits.
+    #[test]
+    fn a_hold_stops_where_braking_ends_inside_the_limits() {
+        let limits = [
+            limit(-1.0, 1.0, 10.0),
+            limit(-1.0, 1.0, 10.0),
+            limit(-1.0, 0.52, 10.0),
+        ];
+        let (q, qd) = hold_command(&[0.0, 0.5, 0.5], &[1.0, -2.0, 1.0], &limits);
+        assert!((q[0] - 0.05).abs() < 1e-12, "{q:?}");
+        assert!((q[1] - 0.3).abs() < 1e-12, "{q:?}");
+        assert!((q[2] - 0.52).abs() < 1e-12, "{q:?}");
+        assert_eq!(qd, vec![0.0; 3]);
     }
 }
