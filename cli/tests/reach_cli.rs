@@ -3,47 +3,15 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed fixture write is a failed test
 
+mod common;
+
+use common::{iiwa, scratch, sightline, sightline_with_env, stderr, stdout};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use sightline_reach::{BuildConfig, ChainId, cache};
 use sightline_robot::iiwa14;
-
-fn sightline(args: &[&str]) -> Output {
-    sightline_with_env(args, &[])
-}
-
-fn sightline_with_env(args: &[&str], env: &[(&str, &Path)]) -> Output {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_sightline"));
-    command.args(args).env_remove("ROS_PACKAGE_PATH");
-    for (k, v) in env {
-        command.env(k, v);
-    }
-    command.output().expect("the sightline binary runs")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn iiwa() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../robots/iiwa14/iiwa14.urdf")
-        .display()
-        .to_string()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("reach_cli_{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 const COARSE: [&str; 4] = ["--resolution", "0.3", "--orientations", "50"];
 
@@ -51,7 +19,7 @@ const COARSE: [&str; 4] = ["--resolution", "0.3", "--orientations", "50"];
 fn map() -> &'static Path {
     static MAP: OnceLock<PathBuf> = OnceLock::new();
     MAP.get_or_init(|| {
-        let path = scratch("shared").join("iiwa.slreach");
+        let path = scratch("reach_cli", "shared").join("iiwa.slreach");
         let urdf = iiwa();
         let out = path.display().to_string();
         let mut args = vec![
@@ -119,7 +87,7 @@ fn query_gives_position_and_pose_scores() {
 
 #[test]
 fn show_writes_a_png() {
-    let png = scratch("show").join("layer.png");
+    let png = scratch("reach_cli", "show").join("layer.png");
     let o = sightline(&[
         "reachability",
         "show",
@@ -136,7 +104,7 @@ fn show_writes_a_png() {
 
 #[test]
 fn corrupt_and_truncated_maps_are_bad_input() {
-    let dir = scratch("corrupt");
+    let dir = scratch("reach_cli", "corrupt");
     let good = std::fs::read(map()).unwrap();
     let mut flipped = good.clone();
     let middle = flipped.len() / 2;
@@ -223,7 +191,7 @@ fn check_reports_both_rates() {
 
 #[test]
 fn build_into_the_cache_lands_where_the_library_looks() {
-    let dir = scratch("cache");
+    let dir = scratch("reach_cli", "cache");
     let urdf = iiwa();
     let mut args = vec![
         "reachability",

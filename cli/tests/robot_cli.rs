@@ -2,38 +2,9 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed fixture write is a failed test
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn sightline(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sightline"))
-        .args(args)
-        .env_remove("ROS_PACKAGE_PATH")
-        .output()
-        .expect("the sightline binary runs")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn iiwa() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../robots/iiwa14/iiwa14.urdf")
-        .display()
-        .to_string()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("robot_cli_{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::{iiwa, scratch, sightline, stderr, stdout};
 
 /// Parses `[a,b,c]` after `"key":` in a JSON line (the test avoids a JSON dependency).
 fn numbers_after(json: &str, key: &str) -> Vec<f64> {
@@ -166,7 +137,7 @@ fn info_prints_chain_joints_limits_and_capsules() {
 #[test]
 fn bad_input_exits_with_status_2_and_names_the_problem() {
     let urdf = iiwa();
-    let dir = scratch("bad");
+    let dir = scratch("robot_cli", "bad");
     let malformed = dir.join("malformed.urdf");
     std::fs::write(&malformed, "<robot name=\"x\"><link name=\"a\">").unwrap();
     let malformed = malformed.display().to_string();
@@ -261,7 +232,7 @@ fn out_of_limit_values_warn_without_strict() {
 
 #[test]
 fn a_link_off_the_chain_is_bad_input() {
-    let dir = scratch("branch");
+    let dir = scratch("robot_cli", "branch");
     let urdf = dir.join("branch.urdf");
     std::fs::write(
         &urdf,
@@ -311,7 +282,7 @@ fn a_link_off_the_chain_is_bad_input() {
 
 #[test]
 fn missing_meshes_are_a_warning_for_fk() {
-    let dir = scratch("mesh");
+    let dir = scratch("robot_cli", "mesh");
     let urdf = dir.join("meshy.urdf");
     std::fs::write(
         &urdf,
@@ -339,7 +310,7 @@ fn missing_meshes_are_a_warning_for_fk() {
 
 #[test]
 fn package_path_flag_finds_meshes_of_a_package_elsewhere() {
-    let dir = scratch("package_path");
+    let dir = scratch("robot_cli", "package_path");
     let pkg = dir.join("share/tool_description/meshes");
     std::fs::create_dir_all(&pkg).unwrap();
     // A 0.1 m cube as an OBJ mesh.

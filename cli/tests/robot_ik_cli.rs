@@ -1,22 +1,8 @@
 //! `sightline robot ik`, run as the real binary.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn sightline(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sightline"))
-        .args(args)
-        .env_remove("ROS_PACKAGE_PATH")
-        .output()
-        .expect("the sightline binary runs")
-}
-
-fn iiwa() -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../robots/iiwa14/iiwa14.urdf")
-        .display()
-        .to_string()
-}
+use common::{iiwa, sightline};
 
 /// The number after `"key":` in a one-line JSON object.
 fn number_after(json: &str, key: &str) -> f64 {
