@@ -565,20 +565,8 @@ pub(crate) fn reach_bound(model: &RobotModel) -> Result<(Point3<f64>, f64), IkEr
     let zeros = vec![0.0; model.dof()];
     let poses = model.fk_all_vec(&zeros)?;
     let tip = model.tip_index();
-    // The chain from the base to the tip: walk parents up from the tip.
     let links = model.links();
-    let mut chain = vec![tip];
-    let mut at = tip;
-    while let Some(parent) = links[at].parent {
-        chain.push(parent);
-        at = parent;
-    }
-    chain.reverse();
-    let movable: Vec<usize> = chain
-        .iter()
-        .copied()
-        .filter(|&i| links[i].joint.as_ref().is_some_and(|j| j.drive.is_some()))
-        .collect();
+    let movable = model.driven_links_to_tip();
     if movable.iter().any(|&i| {
         links[i]
             .joint

@@ -123,18 +123,7 @@ impl ReachBound {
         };
         let links = model.links();
         let tip = model.tip_index();
-        let mut chain = vec![tip];
-        let mut at = tip;
-        while let Some(parent) = links[at].parent {
-            chain.push(parent);
-            at = parent;
-        }
-        chain.reverse();
-        let movable: Vec<usize> = chain
-            .iter()
-            .copied()
-            .filter(|&i| links[i].joint.as_ref().is_some_and(|j| j.drive.is_some()))
-            .collect();
+        let movable = model.driven_links_to_tip();
         let tip_point = Point3::from(poses[tip].translation.vector);
         let Some(&first) = movable.first() else {
             return Self {

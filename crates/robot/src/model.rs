@@ -374,6 +374,23 @@ impl RobotModel {
         &self.links[..self.chain_len]
     }
 
+    /// Indices (into [`Self::links`]) of the links on the path from the base to the tip
+    /// whose joint is driven, base first: where each moving joint's origin is.
+    pub fn driven_links_to_tip(&self) -> Vec<usize> {
+        let links = &self.links;
+        let mut chain = vec![self.tip];
+        let mut at = self.tip;
+        while let Some(parent) = links[at].parent {
+            chain.push(parent);
+            at = parent;
+        }
+        chain.reverse();
+        chain
+            .into_iter()
+            .filter(|&i| links[i].joint.as_ref().is_some_and(|j| j.drive.is_some()))
+            .collect()
+    }
+
     /// Per-DOF limits, in `q` order.
     pub fn joint_limits(&self) -> &[JointLimit] {
         &self.limits
