@@ -11,7 +11,7 @@ use sightline_eval::{
 };
 use sightline_perception::DepthCodec;
 use sightline_planner::BackoffConfig;
-use sightline_planner::config::UConfiguration;
+use sightline_planner::config::{Penetration, UConfiguration};
 use sightline_reach::{Progress, ReachMode, ReachQueryConfig};
 use sightline_robot::iiwa14;
 use sightline_sim::scenario::{Overrides, Range};
@@ -82,6 +82,11 @@ pub struct Args {
     /// back-off along Δ).
     #[arg(long)]
     no_backoff: bool,
+    /// What d_Λ is where an obstacle cuts the view cone: `lateral` (the sideways
+    /// translation that clears the cone) or `field` (the distance field's own value inside
+    /// the mapped shell).
+    #[arg(long, default_value = "lateral")]
+    occlusion_penetration: String,
     /// How joint commands reach the simulated arm: `ramp` (as the robot bridge follows
     /// them: from the measured joints to the commanded ones in one step) or `target`
     /// (the commanded joints as the arm's target at once, velocities fed forward on top).
@@ -90,6 +95,14 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+fn parse_penetration(text: &str) -> anyhow::Result<Penetration> {
+    match text.trim() {
+        "lateral" => Ok(Penetration::Lateral),
+        "field" => Ok(Penetration::Field),
+        other => anyhow::bail!("--occlusion-penetration {other:?}: expected lateral or field"),
+    }
 }
 
 fn parse_seeds(text: &str) -> anyhow::Result<Vec<u64>> {
@@ -227,6 +240,9 @@ fn planner_factory(
         .enabled
         .then(|| factory.config.backoff.fractions.clone());
     settings.command_mode = Some(args.command.trim().to_owned());
+    factory.config.optimizer.occlusion.penetration =
+        parse_penetration(&args.occlusion_penetration).map_err(CliError::usage)?;
+    settings.occlusion_penetration = Some(args.occlusion_penetration.trim().to_owned());
     Ok(factory)
 }
 

@@ -56,15 +56,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         _ => CommandMode::Ramp,
     };
     let mut sim = Simulation::new(&scenario, case, seed, SimOptions::default())?;
-    let planner = Planner::new(sim.model().clone(), config, None)?;
+    // F_reach reads the cached reachability map of the shipped arm (built on first use).
+    let reach = if config.optimizer.reach.enabled {
+        let map = sightline_eval::load_reach_map(
+            sim.model(),
+            sightline_robot::iiwa14::URDF,
+            None,
+            sightline_reach::Progress::Hidden,
+        )?;
+        let provider = sightline_eval::reach_provider(
+            map,
+            *sim.model().world_from_base(),
+            sightline_reach::ReachQueryConfig::default(),
+        );
+        Some(provider())
+    } else {
+        None
+    };
+    let planner = Planner::new(sim.model().clone(), config, reach)?;
     let spec = TestSpec {
         case,
         configuration,
         seed,
     };
     let mut controller = PlannerController::new(planner, spec, command_mode);
+    let cone_dump: Option<u64> = args.get("cone").map(|v| v.parse()).transpose()?;
     let mut outcomes: BTreeMap<String, u32> = BTreeMap::new();
-    println!("step det ik_full ik frac |dp| |dphi| track occl col d theta nearest q");
+    println!("step det ik_full ik frac |dp| |dphi| track occl col reach d theta nearest q");
     while !sim.finished() {
         let q: Vec<f64> = sim.joint_positions().to_vec();
         let observation = sim.observe()?;
@@ -83,9 +101,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             )
         });
         let t = last.terms;
+        if let (Some(dump), Some(target)) = (cone_dump, last.target_in_world)
+            && dump == last.step
+        {
+            dump_cone(&controller, &sim, &q, &target)?;
+        }
         let record = sim.apply(&out.command, out.report)?.clone();
         println!(
-            "{:3} {} {:40} {:40} {:4} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {} [{}]",
+            "{:3} {} {:40} {:40} {:4} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {} [{}]",
             record.step,
             u8::from(detected),
             name(&last.ik_full_step),
@@ -97,6 +120,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             t.map_or(0.0, |t| t.track),
             t.map_or(0.0, |t| t.occlusion),
             t.map_or(0.0, |t| t.collision),
+            t.map_or(0.0, |t| t.reach),
             record.target_distance_m,
             record.target_angle_rad,
             record
@@ -114,5 +138,81 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "collided {} at {:?}, elapsed {}, ik failure {:.3}, tracking {:.3}",
         m.collided, m.collision_step, m.elapsed_steps, m.ik_failure_rate, m.tracking_rate
     );
+    Ok(())
+}
+
+/// The view cone's axis at the step's measured joints: each sample's field value, the cone's
+/// radius there, and the field's gradient (`cone=STEP`).
+fn dump_cone(
+    controller: &PlannerController,
+    sim: &Simulation,
+    q: &[f64],
+    target: &nalgebra::Point3<f64>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use sightline_robot::DistanceField;
+    let model = sim.model();
+    let mut poses = vec![nalgebra::Isometry3::identity(); model.num_links()];
+    model.fk_all_in_world(q, &mut poses)?;
+    let camera = nalgebra::Point3::from(poses[model.tip_index()].translation.vector);
+    let sdf = controller.planner().sdf();
+    let radius = controller
+        .planner()
+        .config()
+        .optimizer
+        .occlusion
+        .cone_base_radius_m;
+    println!("cone from {camera:?} to {target:?}");
+    let occlusion = &controller.planner().config().optimizer.occlusion;
+    let mut no_reach = controller.planner().config().optimizer.clone();
+    no_reach.reach.enabled = false;
+    let optimizer = sightline_planner::Optimizer::new(no_reach)?;
+    let pose = poses[model.tip_index()];
+    let solved = optimizer.solve(&pose, target, sdf, None)?;
+    println!(
+        "  optimiser without F_reach: {:?} after {} iterations, delta {:?}, U {:.3} -> {:.3}",
+        solved.status,
+        solved.iterations,
+        solved.delta.map(|v| (v * 1000.0).round() / 1000.0),
+        solved.terms_at_start.total,
+        solved.terms.total
+    );
+    let objective = optimizer.objective(&pose, target, sdf, None)?;
+    for k in [-0.05, -0.025, 0.0, 0.025, 0.05] {
+        let (t, g) = objective.evaluate(&[k, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        println!(
+            "  dx {k:+.3}: {t} grad {:?}",
+            g.map(|v| (v * 100.0).round() / 100.0)
+        );
+    }
+    for axis in 0..3 {
+        let line: Vec<String> = (-4..=4)
+            .map(|k| {
+                let mut p = camera;
+                p[axis] += f64::from(k) * 0.05;
+                let (d, g) = sightline_planner::terms::cone_distance(occlusion, &p, target, sdf);
+                format!("{d:+.3}/{:+.2}", g[axis])
+            })
+            .collect();
+        println!(
+            "  d_cone along {} -0.2..0.2: {}",
+            ["x", "y", "z"][axis],
+            line.join(" ")
+        );
+    }
+    for i in 0..24 {
+        let s = f64::from(i) / 23.0;
+        let c = camera + (target - camera) * s;
+        let (phi, g) = sdf.distance_and_gradient(&c);
+        println!(
+            "  s={s:.3} c=({:.3},{:.3},{:.3}) phi={phi:.3} value={:.3} grad=({:.2},{:.2},{:.2})",
+            c.x,
+            c.y,
+            c.z,
+            phi - s * radius,
+            g.x,
+            g.y,
+            g.z
+        );
+    }
     Ok(())
 }

@@ -94,6 +94,9 @@ pub struct MethodSettings {
     pub command_mode: Option<String>,
     /// The arm's start joints (the scenario file's).
     pub initial_joints_rad: Vec<f64>,
+    /// What F_occl's d_Λ is inside an obstacle (`lateral`, `field`); `None` when unset.
+    #[serde(default)]
+    pub occlusion_penetration: Option<String>,
 }
 
 impl MethodSettings {
@@ -115,7 +118,8 @@ impl MethodSettings {
             None => "no reachability map",
         };
         format!(
-            "{backoff}; {reach}; commands: {}; start joints [{}]",
+            "{backoff}; {reach}; occlusion penetration: {}; commands: {}; start joints [{}]",
+            self.occlusion_penetration.as_deref().unwrap_or("-"),
             self.command_mode.as_deref().unwrap_or("-"),
             self.initial_joints_rad
                 .iter()

@@ -79,6 +79,38 @@ pub struct OcclusionConfig {
     /// minimum of the distance field over the cone (at least 2). 24 by default: at 1 m the
     /// spacing is about 4 cm, near the map's voxel size.
     pub samples: usize,
+    /// What d_Λ is where an obstacle cuts the cone (see [`Penetration`]). Default
+    /// `lateral`.
+    pub penetration: Penetration,
+    /// How far sideways the lateral penetration is searched for, metres; a cone still
+    /// blocked that far out counts as blocked by this much. Default 0.8.
+    pub lateral_search_m: f64,
+    /// Directions around the cone's axis in which the lateral escape is searched (at least
+    /// 3). Default 8 (every 45°).
+    pub lateral_directions: usize,
+}
+
+/// The penetration depth d_Λ < 0 of an obstacle cutting the view cone.
+///
+/// The paper defines d_Λ as a signed distance whose negative values are the penetration
+/// depth. A depth camera maps an obstacle as the shell of surface it sees, one or two
+/// voxels thick with unknown (free) space behind, so the field's own value inside is a few
+/// millimetres and its gradient points along the line of sight: a camera looking straight
+/// through a person's mapped front has no direction in which d_Λ improves and stays
+/// blocked. The penetration depth of two bodies is the smallest translation that separates
+/// them; moving the cone along its axis never does, so `Lateral` measures the smallest
+/// sideways translation of each blocked axis sample that clears it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Penetration {
+    /// Where a sample's inscribed sphere is cut, d_Λ there is minus the distance it must
+    /// move, perpendicular to the axis, until the field clears it (searched along
+    /// `lateral_directions` directions by sphere tracing). Its gradient points along the
+    /// easiest way out.
+    Lateral,
+    /// The distance field's value at the sample, as outside (the field's penetration depth
+    /// inside occupied cells).
+    Field,
 }
 
 impl Default for OcclusionConfig {
@@ -89,6 +121,9 @@ impl Default for OcclusionConfig {
             deactivation_distance_m: 0.3,
             cone_base_radius_m: 0.05,
             samples: 24,
+            penetration: Penetration::Lateral,
+            lateral_search_m: 0.8,
+            lateral_directions: 8,
         }
     }
 }

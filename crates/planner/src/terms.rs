@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use serde::Serialize;
 use sightline_robot::DistanceField;
 
-use crate::config::{CollisionConfig, OcclusionConfig, ReachConfig, TrackConfig};
+use crate::config::{CollisionConfig, OcclusionConfig, Penetration, ReachConfig, TrackConfig};
 use crate::pose::PoseGradient;
 use crate::reach::ReachabilityScore;
 
@@ -122,8 +122,14 @@ pub fn track(
 /// apex to base the sphere is centred at `c(s) = p + s (t − p)` with radius
 /// `ρ(s) = s R cos α` (α the half-angle, `cos α = L / √(L² + R²)`). For an exact
 /// Euclidean distance field φ the distance from that sphere to the obstacles is
-/// `φ(c) − ρ`, and inside an obstacle it is the negative penetration depth; d_Λ is the
-/// minimum over `samples` evenly spaced `s ∈ [0, 1]`.
+/// `φ(c) − ρ`; d_Λ is the minimum over `samples` evenly spaced `s ∈ [0, 1]`.
+///
+/// Where some spheres are cut (`φ(c) < ρ`), d_Λ < 0 is the penetration depth, which
+/// [`Penetration`] chooses: the field's own value there (`Field`), or (`Lateral`, the
+/// default) minus the smallest sideways translation of the camera that clears every cut
+/// sphere. Moving the camera by δ moves the sphere at `s` by (1 − s) δ, so a sphere that must
+/// move e sideways along u asks e / (1 − s) of the camera; the cone needs the largest of
+/// these along u, and d_Λ = −min over u of it, with gradient u.
 pub fn cone_distance(
     config: &OcclusionConfig,
     camera_in_world: &Point3<f64>,
@@ -152,19 +158,122 @@ pub fn cone_distance(
     };
 
     let n = config.samples.max(2);
+    let lateral = config.penetration == Penetration::Lateral && length > TINY_M;
     let mut best = (f64::INFINITY, Vector3::zeros());
+    let mut near_target = best;
+    let mut cut: Vec<CutSphere> = Vec::new();
     for i in 0..n {
         let s = i as f64 / (n - 1) as f64;
         let center = camera_in_world + axis * s;
         let (phi, grad_phi) = field_at(field, &center);
-        let value = phi - s * radius * cos_alpha;
+        let rho = s * radius * cos_alpha;
+        let value = phi - rho;
+        // ∂c/∂p = (1 − s) I; ∂ρ/∂p = s R (d cos α/dL) ∂L/∂p
+        let gradient = || grad_phi * (1.0 - s) - dlength_dp * (s * radius * dcos_dlength);
+        // The spheres next to the target hardly move with the camera: no sideways move of
+        // it clears them, so they keep the field's value.
+        if lateral && value < 0.0 && s < 1.0 - MIN_LEVER {
+            cut.push(CutSphere { s, center, rho });
+        } else if value < near_target.0 {
+            near_target = (value, gradient());
+        }
         if value < best.0 {
-            // ∂c/∂p = (1 − s) I; ∂ρ/∂p = s R (d cos α/dL) ∂L/∂p
-            let gradient = grad_phi * (1.0 - s) - dlength_dp * (s * radius * dcos_dlength);
-            best = (value, gradient);
+            best = (value, gradient());
         }
     }
+    if cut.is_empty() {
+        return best;
+    }
+    let directions = perpendicular_directions(&(axis / length), config.lateral_directions.max(3));
+    let (escape, u) = camera_escape(field, &cut, &directions, config.lateral_search_m.max(0.0));
+    if near_target.0 < -escape {
+        near_target
+    } else {
+        (-escape, u)
+    }
+}
+
+/// Spheres closer to the target than this share of the axis are not moved sideways.
+const MIN_LEVER: f64 = 0.05;
+
+/// An inscribed sphere of the view cone that an obstacle cuts.
+struct CutSphere {
+    s: f64,
+    center: Point3<f64>,
+    rho: f64,
+}
+
+/// `count` unit vectors perpendicular to `axis` (a unit vector), evenly spread around it.
+fn perpendicular_directions(axis: &Vector3<f64>, count: usize) -> Vec<Vector3<f64>> {
+    let helper = if axis.z.abs() < 0.9 {
+        Vector3::z()
+    } else {
+        Vector3::x()
+    };
+    let e1 = axis.cross(&helper).normalize();
+    let e2 = axis.cross(&e1);
+    (0..count)
+        .map(|k| {
+            let angle = std::f64::consts::TAU * k as f64 / count as f64;
+            e1 * angle.cos() + e2 * angle.sin()
+        })
+        .collect()
+}
+
+/// The smallest sideways camera translation, along the best of `directions`, that clears
+/// every cut sphere, capped at `limit`; and that direction (zero when nothing within the
+/// limit clears the cone).
+fn camera_escape(
+    field: &dyn DistanceField,
+    cut: &[CutSphere],
+    directions: &[Vector3<f64>],
+    limit: f64,
+) -> (f64, Vector3<f64>) {
+    let mut best = (limit, Vector3::zeros());
+    'directions: for u in directions {
+        let mut need: f64 = 0.0;
+        for sphere in cut {
+            let lever = 1.0 - sphere.s;
+            // The sphere may move at most this far before the direction loses to `best`.
+            let reach = best.0 * lever;
+            match sideways_clearance(field, &sphere.center, sphere.rho, u, reach) {
+                Some(t) => need = need.max(t / lever),
+                None => continue 'directions,
+            }
+            if need >= best.0 {
+                continue 'directions;
+            }
+        }
+        best = (need, *u);
+    }
     best
+}
+
+/// How far `center` must move along `u` before the field there reaches `rho`, if within
+/// `reach`. Sphere tracing: the field changes by at most the distance moved, so a step of
+/// `rho − φ` never passes the first point that clears; the crossing inside the last step
+/// is interpolated.
+fn sideways_clearance(
+    field: &dyn DistanceField,
+    center: &Point3<f64>,
+    rho: f64,
+    u: &Vector3<f64>,
+    reach: f64,
+) -> Option<f64> {
+    const MIN_STEP_M: f64 = 0.005;
+    let (mut t, mut phi) = (0.0, field_at(field, center).0);
+    if phi >= rho {
+        return Some(0.0);
+    }
+    while t < reach {
+        let step = (rho - phi).max(MIN_STEP_M);
+        let phi_next = field_at(field, &(center + u * (t + step))).0;
+        if phi_next >= rho {
+            return Some(t + step * (rho - phi) / (phi_next - phi));
+        }
+        (t, phi) = (t + step, phi_next);
+    }
+    None
 }
 
 /// F_occl = G_wocc(d_Λ) if d_Λ < u_occl, else 0 (eq. 5). Grows as the cone nears an
@@ -380,15 +489,37 @@ mod tests {
         assert!(close(e.value, 1.0, 1e-8)); // −(5·0.1 − 1.5)^3 = 1
         // Moving the camera towards −y moves the cone away from the sphere: value drops.
         assert!(e.gradient.position.y > 0.0);
-        // The sphere on the line of sight, centre on the axis: penetration 0.1 ⇒ d_Λ = −0.1.
+        // The sphere on the line of sight, centre on the axis: the field's penetration is
+        // 0.1 ⇒ d_Λ = −0.1.
         let blocking = Sphere {
             center: Point3::new(0.5, 0.0, 0.0),
             radius_m: 0.1,
         };
-        let e_block = occlusion(&cfg, &camera, &target, &blocking);
+        let field_cfg = OcclusionConfig {
+            penetration: Penetration::Field,
+            ..cfg.clone()
+        };
+        let e_block = occlusion(&field_cfg, &camera, &target, &blocking);
         assert!(close(e_block.measure, -0.1, 1e-9), "{}", e_block.measure);
         assert!(close(e_block.value, 8.0, 1e-8)); // −(−0.5 − 1.5)^3 = 8
         assert!(e_block.value > e.value);
+        // Laterally: the axis point at x must move the half chord √(0.1² − (x − 0.5)²)
+        // sideways, and it moves (1 − x) as far as the camera; the camera must move the
+        // largest ratio, about 0.2 m (0.204 at x = 0.52, a little past the centre).
+        let expected = (0..=100)
+            .map(|i| f64::from(i) / 100.0)
+            .filter(|x| (x - 0.5).abs() < 0.1)
+            .map(|x| (0.01 - (x - 0.5) * (x - 0.5)).sqrt() / (1.0 - x))
+            .fold(0.0, f64::max);
+        let e_lateral = occlusion(&cfg, &camera, &target, &blocking);
+        assert!(
+            close(e_lateral.measure, -expected, 1e-6),
+            "{} vs {expected}",
+            e_lateral.measure
+        );
+        // |∂F/∂p| = |G'(d)| |u| = 15 (5d − 1.5)².
+        let slope = 15.0 * (5.0 * e_lateral.measure - 1.5).powi(2);
+        assert!(close(e_lateral.gradient.position.norm(), slope, 1e-6));
         // Far away: switched off, value and gradient zero.
         let far = Sphere {
             center: Point3::new(0.5, 0.5, 0.0),
@@ -398,6 +529,79 @@ mod tests {
         assert!(close(e_far.measure, 0.4, 1e-9));
         assert_eq!(e_far.value, 0.0);
         assert_eq!(e_far.gradient, PoseGradient::zeros());
+    }
+
+    /// A thin plate across the line of sight, as a depth camera maps a person's front: 2 cm
+    /// thick at x = 0.5, from y = −0.4 to y = 0.1 and z = −1 to 1 (exact box distance).
+    struct ThinPlate;
+
+    impl ThinPlate {
+        const CENTER: [f64; 3] = [0.5, -0.15, 0.0];
+        const HALF: [f64; 3] = [0.01, 0.25, 1.0];
+    }
+
+    impl DistanceField for ThinPlate {
+        fn distance_m(&self, p: &Point3<f64>) -> f64 {
+            self.distance_and_gradient(p).0
+        }
+
+        fn distance_and_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+            let q = Vector3::from_fn(|i, _| (p[i] - Self::CENTER[i]).abs() - Self::HALF[i]);
+            let sign = Vector3::from_fn(|i, _| (p[i] - Self::CENTER[i]).signum());
+            let outside = q.map(|v| v.max(0.0));
+            if outside.norm() > 0.0 {
+                let g = outside.component_mul(&sign) / outside.norm();
+                (outside.norm(), g)
+            } else {
+                let (i, inside) = q.argmax();
+                let mut g = Vector3::zeros();
+                g[i] = sign[i];
+                (inside, g)
+            }
+        }
+
+        fn max_range_m(&self) -> f64 {
+            10.0
+        }
+    }
+
+    #[test]
+    fn a_thin_obstacle_across_the_line_of_sight_pushes_the_camera_round_its_nearer_edge() {
+        let camera = Point3::origin();
+        let target = Point3::new(1.0, 0.0, 0.0);
+        let field_cfg = OcclusionConfig {
+            penetration: Penetration::Field,
+            ..OcclusionConfig::default()
+        };
+        let (d_field, g_field) = cone_distance(&field_cfg, &camera, &target, &ThinPlate);
+        // The field alone says the cone is cut by no more than its own radius there (the
+        // plate's half thickness is 1 cm), and moving the camera sideways (y) does not
+        // change it.
+        assert!(d_field > -0.03 && d_field < 0.0, "{d_field}");
+        assert!(g_field.y.abs() < 1e-9, "{g_field}");
+
+        let lateral = OcclusionConfig::default();
+        let (d, g) = cone_distance(&lateral, &camera, &target, &ThinPlate);
+        // The nearer edge is 0.1 m to +y of the axis; by the plate the inscribed spheres
+        // have radius ρ ≈ 0.5 R = 0.025, so they must move about 0.125 m sideways, and they
+        // move half as far as the camera: the camera must move about 0.25 m.
+        assert!(d < -0.2 && d > -0.3, "{d}");
+        // Moving the camera towards +y (round the nearer edge) raises d_Λ one for one.
+        assert!(g.y > 0.99, "{g}");
+        let e = occlusion(
+            &lateral,
+            &camera_at([0.0, 0.0, 0.0], Vector3::x()),
+            &target,
+            &ThinPlate,
+        );
+        // F_occl's gradient points away from that edge: descent moves the camera to +y.
+        assert!(e.gradient.position.y < 0.0, "{:?}", e.gradient);
+        // Round the edge, the lateral measure is the field's: the same clear distance.
+        let beside = Point3::new(0.0, 0.5, 0.0);
+        let beside_target = Point3::new(1.0, 0.5, 0.0);
+        let (clear_field, _) = cone_distance(&field_cfg, &beside, &beside_target, &ThinPlate);
+        let (clear, _) = cone_distance(&lateral, &beside, &beside_target, &ThinPlate);
+        assert!(clear > 0.0 && (clear - clear_field).abs() < 1e-12);
     }
 
     #[test]
