@@ -4,6 +4,7 @@
 
 use std::collections::{HashMap, VecDeque};
 
+use nalgebra::Isometry3;
 use sightline_planner::CameraMount;
 use sightline_schemas::{
     CameraInfo, DepthFrame, JointState, MarkerDetections, MountKind, WireMessage,
@@ -67,6 +68,26 @@ pub struct ArmState {
     pub positions: Vec<f64>,
     /// Measured velocities in the same order (zeros when the state carries none).
     pub velocities: Vec<f64>,
+}
+
+/// A depth frame taken for fusion.
+#[derive(Debug, Clone)]
+pub struct TakenFrame {
+    /// Its capture time on the planner's clock.
+    pub stamp_ns: i64,
+    /// Whether the stamp was moved back by the camera's estimated clock offset.
+    pub corrected: bool,
+    pub frame: DepthFrame,
+    pub mount: CameraMount,
+}
+
+/// A detection of the target taken for the control step.
+#[derive(Debug, Clone)]
+pub struct TakenSighting {
+    /// Its capture time on the planner's clock.
+    pub stamp_ns: i64,
+    pub camera_from_target: Isometry3<f64>,
+    pub mount: CameraMount,
 }
 
 /// Everything heard so far.
@@ -189,6 +210,89 @@ impl Inputs {
         Ok(())
     }
 
+    /// Whether any camera has a frame the control loop has not taken yet.
+    pub fn any_frame_fresh(&self) -> bool {
+        self.cameras.values().any(|c| c.frame_fresh)
+    }
+
+    /// Takes every camera's fresh frame whose mount is known, with its stamp on our clock
+    /// (and whether that needed a correction). A fresh frame from a camera without a mount
+    /// is dropped, counted, and its camera named in the second list.
+    pub fn take_frames(&mut self, max_ahead_ns: i64) -> (Vec<TakenFrame>, Vec<String>) {
+        let mut frames = Vec::new();
+        let mut without_info = Vec::new();
+        let ids: Vec<String> = self
+            .cameras
+            .iter()
+            .filter(|(_, c)| c.frame_fresh && c.frame.is_some())
+            .map(|(id, _)| id.clone())
+            .collect();
+        for id in ids {
+            let stamp = self.cameras[&id].frame.as_ref().map(|f| f.header.stamp_ns);
+            let Some(stamp) = stamp else { continue };
+            let (stamp_ns, corrected) = self.corrected_stamp(&id, stamp, max_ahead_ns);
+            let Some(camera) = self.cameras.get_mut(&id) else {
+                continue;
+            };
+            camera.frame_fresh = false;
+            match (camera.mount.clone(), camera.frame.clone()) {
+                (Some(mount), Some(frame)) => {
+                    if corrected {
+                        self.counters.clock_corrected_frames += 1;
+                    }
+                    frames.push(TakenFrame {
+                        stamp_ns,
+                        corrected,
+                        frame,
+                        mount,
+                    });
+                }
+                _ => {
+                    self.counters.frames_without_info += 1;
+                    without_info.push(id);
+                }
+            }
+        }
+        (frames, without_info)
+    }
+
+    /// Takes the newest fresh detection that found the target, of any camera whose mount
+    /// is known, with its stamp on our clock. Every fresh detection is consumed.
+    pub fn take_sighting(&mut self, max_ahead_ns: i64) -> Option<TakenSighting> {
+        let mut newest: Option<TakenSighting> = None;
+        let ids: Vec<String> = self
+            .cameras
+            .iter()
+            .filter(|(_, c)| c.detection_fresh)
+            .map(|(id, _)| id.clone())
+            .collect();
+        for id in ids {
+            let found = self.cameras[&id]
+                .detection
+                .as_ref()
+                .and_then(|d| d.camera_from_target.map(|pose| (d.header.stamp_ns, pose)));
+            let corrected =
+                found.map(|(stamp, pose)| (self.corrected_stamp(&id, stamp, max_ahead_ns).0, pose));
+            let Some(camera) = self.cameras.get_mut(&id) else {
+                continue;
+            };
+            camera.detection_fresh = false;
+            let (Some((stamp_ns, camera_from_target)), Some(mount)) =
+                (corrected, camera.mount.clone())
+            else {
+                continue;
+            };
+            if newest.as_ref().is_none_or(|n| stamp_ns > n.stamp_ns) {
+                newest = Some(TakenSighting {
+                    stamp_ns,
+                    camera_from_target,
+                    mount,
+                });
+            }
+        }
+        newest
+    }
+
     /// Cameras that have sent frames but whose mount is still unknown.
     pub fn cameras_without_mount(&self) -> Vec<String> {
         self.cameras
@@ -270,6 +374,64 @@ mod tests {
         assert_eq!(inputs.counters.state_joint_mismatch, 1);
         assert!(inputs.on_joint_state(b"garbage", 7).is_err());
         assert_eq!(inputs.counters.malformed_state, 1);
+    }
+
+    #[test]
+    fn frames_are_taken_once_and_only_with_a_known_mount() {
+        let mut inputs = Inputs::new(names());
+        let mut info = golden::camera_info();
+        info.camera_id = "wrist".into();
+        let frame = golden::depth_frame();
+        inputs
+            .on_depth(&frame.encode(), frame.header.stamp_ns)
+            .unwrap();
+        assert!(inputs.any_frame_fresh());
+        // No mount yet: dropped, counted, named.
+        let (taken, without) = inputs.take_frames(20_000_000);
+        assert!(taken.is_empty());
+        assert_eq!(without, vec!["wrist".to_owned()]);
+        assert_eq!(inputs.counters.frames_without_info, 1);
+        assert!(!inputs.any_frame_fresh());
+        inputs.on_camera_info(&info.encode()).unwrap();
+        inputs
+            .on_depth(&frame.encode(), frame.header.stamp_ns)
+            .unwrap();
+        let (taken, without) = inputs.take_frames(20_000_000);
+        assert_eq!(taken.len(), 1);
+        assert!(without.is_empty());
+        assert_eq!(taken[0].stamp_ns, frame.header.stamp_ns);
+        assert!(!taken[0].corrected);
+        // Taken: not taken again.
+        assert!(inputs.take_frames(20_000_000).0.is_empty());
+    }
+
+    #[test]
+    fn the_newest_sighting_of_any_camera_is_taken_and_every_fresh_one_consumed() {
+        let mut inputs = Inputs::new(names());
+        for id in ["wrist", "external"] {
+            let mut info = golden::camera_info();
+            info.camera_id = id.into();
+            inputs.on_camera_info(&info.encode()).unwrap();
+        }
+        let mut older = golden::marker_detections();
+        older.camera_id = "external".into();
+        older.header.stamp_ns -= 30_000_000;
+        let newer = golden::marker_detections();
+        for d in [&older, &newer] {
+            inputs.on_markers(&d.encode(), d.header.stamp_ns).unwrap();
+        }
+        let taken = inputs.take_sighting(20_000_000).unwrap();
+        assert_eq!(taken.stamp_ns, newer.header.stamp_ns);
+        assert_eq!(Some(taken.camera_from_target), newer.camera_from_target);
+        assert!(inputs.take_sighting(20_000_000).is_none());
+        // A detection that did not find the target is consumed and gives no sighting.
+        let mut missed = golden::marker_detections();
+        missed.camera_from_target = None;
+        inputs
+            .on_markers(&missed.encode(), missed.header.stamp_ns)
+            .unwrap();
+        assert!(inputs.take_sighting(20_000_000).is_none());
+        assert!(!inputs.cameras["wrist"].detection_fresh);
     }
 
     #[test]

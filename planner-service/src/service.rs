@@ -1,9 +1,11 @@
 //! The planner service: Zenoh in, [`Planner::step`] at a fixed rate, Zenoh out.
 //!
 //! Zenoh callbacks decode and store what arrives ([`Inputs`]); the control loop runs on
-//! its own thread, takes the newest data each period, steps the planner, and publishes a
+//! its own thread. Between steps it fuses each new depth frame into the map as it arrives
+//! ([`Planner::integrate`]); at each step it takes the newest joint state and target
+//! sighting, plans ([`Planner::step`], with no frames left to fuse), and publishes a
 //! `JointCommand` (real-time priority, express, dropped on congestion) and a
-//! `PlannerStatus`.
+//! `PlannerStatus`. The lock-step evaluation calls the same two functions in one step.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,8 +15,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use sightline_perception::{DepthCodec as MapCodec, PinholeIntrinsics, RangeLimits};
 use sightline_planner::{
-    CameraMount, Command, DepthInput, Planner, ReachabilityScore, StepIkOutcome, StepInput,
-    StepOutput, TargetSighting, UConfiguration,
+    CameraMount, Command, DepthInput, MapUpdate, Planner, ReachabilityScore, StepIkOutcome,
+    StepInput, StepOutput, TargetSighting, UConfiguration,
 };
 use sightline_reach::{BuildConfig, ChainId, PlacedMap, Progress, ReachabilityMap, cache};
 use sightline_robot::{JointLimit, LoadOptions, RobotModel, iiwa14};
@@ -516,114 +518,140 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let mut last_step = Instant::now() - period;
     let mut summary = Summary::default();
     let mut last_summary = Instant::now();
+    // The map is updated as frames arrive, between steps, so that a step only plans: its
+    // command leaves within a millisecond of the step's start instead of after the fusion
+    // and the distance field. A frame that arrives too close to the next step to be fused
+    // before it waits until the step has gone out.
+    let mut fusion_cost = FusionCost::new(Duration::from_millis(10));
+    let mut since_step = MapUpdate::default();
+    let mut newest_fused_stamp = 0i64;
 
     while !stop.load(Ordering::SeqCst) && deadline.is_none_or(|d| Instant::now() < d) {
-        // Wait for the next step.
-        match settings.trigger {
-            Trigger::Clock => {
-                let now = Instant::now();
-                if next_tick > now {
-                    std::thread::sleep(next_tick - now);
-                }
-                next_tick += period;
-                if next_tick < Instant::now() {
-                    next_tick = Instant::now() + period;
-                }
-            }
-            Trigger::Frame => {
-                let earliest = last_step + period / 2;
-                let latest = last_step + period;
-                let guard = inputs
-                    .lock()
-                    .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-                let wait = latest.saturating_duration_since(Instant::now());
-                let guard = new_frame
-                    .wait_timeout_while(guard, wait, |g| !g.cameras.values().any(|c| c.frame_fresh))
-                    .map(|(g, _)| g)
-                    .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-                drop(guard);
-                let now = Instant::now();
-                if now < earliest {
-                    std::thread::sleep(earliest - now);
-                }
-            }
-        }
-        last_step = Instant::now();
-        let now = now_ns();
+        // When the next step is due: on the clock, or (frame trigger) half a period after
+        // the last one once a frame has been fused, and a period after it at the latest.
+        let step_at = match settings.trigger {
+            Trigger::Clock => next_tick,
+            Trigger::Frame if since_step.frames_fused > 0 => last_step + period / 2,
+            Trigger::Frame => last_step + period,
+        };
+        // Wait for it, or for a frame there is time to fuse before it.
+        let budget = fusion_cost.budget();
+        let frames_ready = {
+            let guard = inputs
+                .lock()
+                .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+            let wait = step_at.saturating_duration_since(Instant::now());
+            let (guard, _) = new_frame
+                .wait_timeout_while(guard, wait, |g| {
+                    !(g.any_frame_fresh()
+                        && step_at.saturating_duration_since(Instant::now()) > budget)
+                })
+                .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+            guard.any_frame_fresh() && step_at.saturating_duration_since(Instant::now()) > budget
+        };
 
-        // Take what arrived.
-        let taken = {
+        // Joint states first: a frame is fused at the camera's pose at its own stamp.
+        let (states, latest) = {
             let mut g = inputs
                 .lock()
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-            let states = std::mem::take(&mut g.new_states);
-            let latest = g.latest_state.clone();
-            let mut frames = Vec::new();
-            let mut sighting = None;
-            let mut without_info = Vec::new();
-            let ids: Vec<String> = g.cameras.keys().cloned().collect();
-            for id in ids {
-                let (stamp, corrected) = {
-                    let camera = &g.cameras[&id];
-                    match &camera.frame {
-                        Some(f) if camera.frame_fresh => {
-                            let (s, c) = g.corrected_stamp(&id, f.header.stamp_ns, max_ahead_ns);
-                            (Some(s), c)
-                        }
-                        _ => (None, false),
-                    }
-                };
-                let detection_stamp = {
-                    let camera = &g.cameras[&id];
-                    match &camera.detection {
-                        Some(d) if camera.detection_fresh && d.camera_from_target.is_some() => {
-                            Some(g.corrected_stamp(&id, d.header.stamp_ns, max_ahead_ns).0)
-                        }
-                        _ => None,
-                    }
-                };
-                if corrected {
-                    g.counters.clock_corrected_frames += 1;
-                }
-                let camera = g
-                    .cameras
-                    .get_mut(&id)
-                    .ok_or_else(|| runtime_error(anyhow::anyhow!("camera vanished")))?;
-                let Some(mount) = camera.mount.clone() else {
-                    if camera.frame_fresh {
-                        without_info.push(id.clone());
-                        camera.frame_fresh = false;
-                    }
-                    continue;
-                };
-                if let (Some(stamp), Some(frame)) = (stamp, camera.frame.clone()) {
-                    camera.frame_fresh = false;
-                    frames.push((stamp, corrected, frame, mount.clone()));
-                }
-                if let (Some(stamp), Some(d)) = (detection_stamp, &camera.detection) {
-                    camera.detection_fresh = false;
-                    let newer = sighting.as_ref().is_none_or(|(s, _, _)| stamp > *s);
-                    if let (true, Some(pose)) = (newer, d.camera_from_target) {
-                        sighting = Some((stamp, pose, mount));
-                    }
-                }
-            }
-            g.counters.frames_without_info += without_info.len() as u64;
-            (states, latest, frames, sighting, without_info)
+            (std::mem::take(&mut g.new_states), g.latest_state.clone())
         };
-        let (states, latest, frames, sighting, without_info) = taken;
-        for camera in &without_info {
-            if warn.ready("no camera info") {
-                warn!(
-                    "camera `{camera}` sends frames but has not answered its CameraInfo query yet: frames not fused"
-                );
-            }
-        }
         // Joint states are placed on our clock by their arrival (the bridge publishes
         // at 250 Hz over a millisecond-latency link, so this costs well under a step).
         for state in &states {
             planner.record_joint_state(state.received_ns, &state.positions);
         }
+
+        if frames_ready {
+            let started = Instant::now();
+            let now = now_ns();
+            let (frames, without_info) = {
+                let mut g = inputs
+                    .lock()
+                    .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+                g.take_frames(max_ahead_ns)
+            };
+            for camera in &without_info {
+                if warn.ready("no camera info") {
+                    warn!(
+                        "camera `{camera}` sends frames but has not answered its CameraInfo query yet: frames not fused"
+                    );
+                }
+            }
+            let mut usable = Vec::with_capacity(frames.len());
+            for taken in &frames {
+                let age = now - taken.stamp_ns;
+                if age > max_frame_age_ns {
+                    if let Ok(mut g) = inputs.lock() {
+                        g.counters.stale_frames += 1;
+                    }
+                    if warn.ready("stale frame") {
+                        warn!(
+                            "camera `{}`: frame is {} ms old (limit {} ms); not fused. A clock behind ours or a slow link.",
+                            taken.frame.camera_id,
+                            age / 1_000_000,
+                            settings.max_frame_age_ms
+                        );
+                    }
+                    continue;
+                }
+                if taken.corrected && warn.ready("clock ahead") {
+                    warn!(
+                        "camera `{}`: its clock runs ahead of ours; stamps moved back by the estimated offset",
+                        taken.frame.camera_id
+                    );
+                }
+                usable.push(depth_input(taken.stamp_ns, &taken.frame, &taken.mount));
+            }
+            if !usable.is_empty() {
+                match planner.integrate(&usable) {
+                    Ok(update) => {
+                        for (camera, why) in &update.rejected_frames {
+                            if warn.ready("rejected frame") {
+                                warn!("camera `{camera}`: frame not fused: {why:?}");
+                            }
+                        }
+                        let fused = usable.iter().filter(|f| {
+                            !update.rejected_frames.iter().any(|(c, _)| c == f.camera_id)
+                        });
+                        for frame in fused {
+                            newest_fused_stamp = newest_fused_stamp.max(frame.stamp_ns);
+                        }
+                        since_step.merge(update);
+                        fusion_cost.record(started.elapsed());
+                    }
+                    Err(e) => {
+                        if warn.ready("fusion failed") {
+                            warn!("fusing frames failed: {e}");
+                        }
+                    }
+                }
+            }
+        }
+
+        // Step now?
+        let now_instant = Instant::now();
+        let due = match settings.trigger {
+            Trigger::Clock => now_instant >= next_tick,
+            Trigger::Frame => {
+                now_instant >= last_step + period
+                    || (since_step.frames_fused > 0 && now_instant >= last_step + period / 2)
+            }
+        };
+        if !due {
+            continue;
+        }
+        if settings.trigger == Trigger::Clock {
+            next_tick += period;
+            if next_tick < now_instant {
+                next_tick = now_instant + period;
+            }
+        }
+        last_step = now_instant;
+        let now = now_ns();
+        let update = std::mem::take(&mut since_step);
+
         let Some(latest) = latest else {
             if warn.ready("no joint state") {
                 warn!(
@@ -642,45 +670,19 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             }
             continue;
         }
-
-        let mut newest_frame_stamp = 0i64;
-        let mut usable = Vec::with_capacity(frames.len());
-        for (stamp, corrected, frame, mount) in &frames {
-            let age = now - stamp;
-            if age > max_frame_age_ns {
-                if let Ok(mut g) = inputs.lock() {
-                    g.counters.stale_frames += 1;
-                }
-                if warn.ready("stale frame") {
-                    warn!(
-                        "camera `{}`: frame is {} ms old (limit {} ms); not fused. A clock behind ours or a slow link.",
-                        frame.camera_id,
-                        age / 1_000_000,
-                        settings.max_frame_age_ms
-                    );
-                }
-                continue;
-            }
-            if *corrected && warn.ready("clock ahead") {
-                warn!(
-                    "camera `{}`: its clock runs ahead of ours; stamps moved back by the estimated offset",
-                    frame.camera_id
-                );
-            }
-            newest_frame_stamp = newest_frame_stamp.max(*stamp);
-            usable.push(depth_input(*stamp, frame, mount));
-        }
-        let target = sighting
-            .as_ref()
-            .map(|(stamp, pose, mount)| TargetSighting {
-                stamp_ns: *stamp,
-                camera_from_target: *pose,
-                mount,
-            });
-        let out = match planner.step(&StepInput {
+        let sighting = inputs
+            .lock()
+            .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?
+            .take_sighting(max_ahead_ns);
+        let target = sighting.as_ref().map(|s| TargetSighting {
+            stamp_ns: s.stamp_ns,
+            camera_from_target: s.camera_from_target,
+            mount: &s.mount,
+        });
+        let mut out = match planner.step(&StepInput {
             stamp_ns: latest.received_ns,
             joint_positions: &latest.positions,
-            frames: &usable,
+            frames: &[],
             target,
         }) {
             Ok(out) => out,
@@ -691,12 +693,6 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 continue;
             }
         };
-        for (camera, why) in &out.rejected_frames {
-            if warn.ready("rejected frame") {
-                warn!("camera `{camera}`: frame not fused: {why:?}");
-            }
-        }
-        summary.add(&out);
 
         // A hold is a command too: stop where braking at the acceleration limit ends, at
         // rest. Sending nothing would leave the bridge's watchdog to stop the arm and make
@@ -727,14 +723,22 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 velocities: velocities.clone(),
                 valid_until_ns: now + validity_ns,
                 step: out.step,
-                newest_frame_stamp_ns: newest_frame_stamp,
+                newest_frame_stamp_ns: newest_fused_stamp,
             };
             if let Err(e) = commands.put(command.encode()).wait() {
                 warn!("publishing a command failed: {e}");
             }
         }
-        let age_ms = if newest_frame_stamp > 0 {
-            ((now - newest_frame_stamp) as f32 / 1e6).max(0.0)
+        // The status reports the map updates since the last step beside the step's own
+        // timings (`total_us` is the step's: target, optimisation and IK).
+        out.frames_fused = update.frames_fused;
+        out.rejected_frames = update.rejected_frames;
+        out.timings.decode_us = update.decode_us;
+        out.timings.fusion_us = update.fusion_us;
+        out.timings.sdf_us = update.sdf_us;
+        summary.add(&out);
+        let age_ms = if newest_fused_stamp > 0 {
+            ((now - newest_fused_stamp) as f32 / 1e6).max(0.0)
         } else {
             0.0
         };
@@ -758,6 +762,41 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         .block_on(async { session.close().await })
         .map_err(|e| runtime_error(anyhow::anyhow!("{e}")))?;
     Ok(())
+}
+
+/// How long fusing a batch of frames takes: the 90th percentile of the last 32, plus a
+/// millisecond, so that a fusion started before a step rarely delays it.
+struct FusionCost {
+    recent: std::collections::VecDeque<Duration>,
+    initial: Duration,
+}
+
+impl FusionCost {
+    const WINDOW: usize = 32;
+
+    fn new(initial: Duration) -> Self {
+        Self {
+            recent: Default::default(),
+            initial,
+        }
+    }
+
+    fn record(&mut self, took: Duration) {
+        if self.recent.len() == Self::WINDOW {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(took);
+    }
+
+    fn budget(&self) -> Duration {
+        if self.recent.is_empty() {
+            return self.initial;
+        }
+        let mut sorted: Vec<Duration> = self.recent.iter().copied().collect();
+        sorted.sort();
+        let p90 = sorted[(sorted.len() * 9 / 10).min(sorted.len() - 1)];
+        p90 + Duration::from_millis(1)
+    }
 }
 
 /// Where the arm comes to rest braking at each joint's acceleration limit from `q` at

@@ -25,8 +25,8 @@ pub use pose::{PoseGradient, apply_delta};
 pub use reach::ReachabilityScore;
 pub use rescale::Cubic;
 pub use step::{
-    BackoffConfig, CameraMount, Command, DepthInput, FrameRejection, Planner, PlannerConfig,
-    PlannerError, StepIkOutcome, StepInput, StepOutput, StepTimings, TargetSighting,
+    BackoffConfig, CameraMount, Command, DepthInput, FrameRejection, MapUpdate, Planner,
+    PlannerConfig, PlannerError, StepIkOutcome, StepInput, StepOutput, StepTimings, TargetSighting,
 };
 pub use terms::TermValues;
 

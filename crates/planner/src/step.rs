@@ -258,6 +258,28 @@ pub struct StepTimings {
     pub total_us: f64,
 }
 
+/// What [`Planner::integrate`] did with a batch of frames.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MapUpdate {
+    pub frames_fused: usize,
+    pub rejected_frames: Vec<(String, FrameRejection)>,
+    pub decode_us: f64,
+    pub fusion_us: f64,
+    /// The distance field's update (0 when nothing was fused).
+    pub sdf_us: f64,
+}
+
+impl MapUpdate {
+    /// Adds `other`'s frames and times to these (updates between two steps).
+    pub fn merge(&mut self, other: MapUpdate) {
+        self.frames_fused += other.frames_fused;
+        self.rejected_frames.extend(other.rejected_frames);
+        self.decode_us += other.decode_us;
+        self.fusion_us += other.fusion_us;
+        self.sdf_us += other.sdf_us;
+    }
+}
+
 /// What one step did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepOutput {
@@ -457,6 +479,97 @@ impl Planner {
         self.history.at(stamp_ns, tolerance_ns)
     }
 
+    /// Decodes and fuses depth frames into the map, each at its own stamp's camera pose
+    /// (joint states up to the frames' stamps must have been recorded), then updates the
+    /// distance field once. [`Planner::step`] calls it with the step's frames; a real-time
+    /// service can call it as frames arrive, between steps, and step with no frames.
+    pub fn integrate(&mut self, frames: &[DepthInput<'_>]) -> Result<MapUpdate, PlannerError> {
+        let mut update = MapUpdate::default();
+        // Decode and fuse every frame at its own stamp's camera pose.
+        for frame in frames {
+            let t = Instant::now();
+            let mut pixels = vec![0u16; frame.intrinsics.pixel_count()];
+            let decoded = self
+                .decoder
+                .decode_into(frame.codec, frame.payload, &mut pixels);
+            update.decode_us += micros(t);
+            if let Err(e) = decoded {
+                update.rejected_frames.push((
+                    frame.camera_id.to_owned(),
+                    FrameRejection::Decode(e.to_string()),
+                ));
+                continue;
+            }
+            let t = Instant::now();
+            let Some(q_then) = self.joints_at(frame.stamp_ns) else {
+                update.rejected_frames.push((
+                    frame.camera_id.to_owned(),
+                    FrameRejection::NoJointStateAtStamp {
+                        stamp_ns: frame.stamp_ns,
+                    },
+                ));
+                continue;
+            };
+            let world_from_camera = self.world_from_camera(frame.mount, &q_then)?;
+            self.model.fk_all_in_world(&q_then, &mut self.fk_scratch)?;
+            self.capsule_scratch.resize(
+                self.model.num_capsules(),
+                Capsule {
+                    a: Point3::origin(),
+                    b: Point3::origin(),
+                    radius_m: 0.0,
+                },
+            );
+            self.model
+                .pose_capsules(&self.fk_scratch, &mut self.capsule_scratch)?;
+            let depth = match DepthImage::new(
+                frame.intrinsics.width,
+                frame.intrinsics.height,
+                frame.depth_scale_m,
+                pixels,
+            ) {
+                Ok(depth) => depth,
+                Err(e) => {
+                    update.rejected_frames.push((
+                        frame.camera_id.to_owned(),
+                        FrameRejection::Map(e.to_string()),
+                    ));
+                    continue;
+                }
+            };
+            let exclusion = Exclusion {
+                robot_capsules_in_world: &self.capsule_scratch,
+                robot_margin_m: self.config.robot_margin_m,
+                target: self.last_target.map(|(_, center_in_world)| Sphere {
+                    center_in_world,
+                    radius_m: self.config.target_exclusion_radius_m,
+                }),
+            };
+            let camera_frame = CameraFrame {
+                depth: &depth,
+                intrinsics: &frame.intrinsics,
+                world_from_camera,
+                range: frame.range,
+            };
+            match self.map.integrate_frame(&camera_frame, &exclusion) {
+                Ok(_) => update.frames_fused += 1,
+                Err(e) => update.rejected_frames.push((
+                    frame.camera_id.to_owned(),
+                    FrameRejection::Map(e.to_string()),
+                )),
+            }
+            update.fusion_us += micros(t);
+        }
+
+        let t = Instant::now();
+        if update.frames_fused > 0 {
+            self.sdf.update(&self.map)?;
+        }
+        update.sdf_us = micros(t);
+
+        Ok(update)
+    }
+
     /// One control step.
     pub fn step(&mut self, input: &StepInput<'_>) -> Result<StepOutput, PlannerError> {
         let started = Instant::now();
@@ -491,89 +604,15 @@ impl Planner {
             }
         }
 
-        // Decode and fuse every frame at its own stamp's camera pose.
-        let mut rejected_frames = Vec::new();
-        let mut frames_fused = 0;
-        for frame in input.frames {
-            let t = Instant::now();
-            let mut pixels = vec![0u16; frame.intrinsics.pixel_count()];
-            let decoded = self
-                .decoder
-                .decode_into(frame.codec, frame.payload, &mut pixels);
-            timings.decode_us += micros(t);
-            if let Err(e) = decoded {
-                rejected_frames.push((
-                    frame.camera_id.to_owned(),
-                    FrameRejection::Decode(e.to_string()),
-                ));
-                continue;
-            }
-            let t = Instant::now();
-            let Some(q_then) = self.joints_at(frame.stamp_ns) else {
-                rejected_frames.push((
-                    frame.camera_id.to_owned(),
-                    FrameRejection::NoJointStateAtStamp {
-                        stamp_ns: frame.stamp_ns,
-                    },
-                ));
-                continue;
-            };
-            let world_from_camera = self.world_from_camera(frame.mount, &q_then)?;
-            self.model.fk_all_in_world(&q_then, &mut self.fk_scratch)?;
-            self.capsule_scratch.resize(
-                self.model.num_capsules(),
-                Capsule {
-                    a: Point3::origin(),
-                    b: Point3::origin(),
-                    radius_m: 0.0,
-                },
-            );
-            self.model
-                .pose_capsules(&self.fk_scratch, &mut self.capsule_scratch)?;
-            let depth = match DepthImage::new(
-                frame.intrinsics.width,
-                frame.intrinsics.height,
-                frame.depth_scale_m,
-                pixels,
-            ) {
-                Ok(depth) => depth,
-                Err(e) => {
-                    rejected_frames.push((
-                        frame.camera_id.to_owned(),
-                        FrameRejection::Map(e.to_string()),
-                    ));
-                    continue;
-                }
-            };
-            let exclusion = Exclusion {
-                robot_capsules_in_world: &self.capsule_scratch,
-                robot_margin_m: self.config.robot_margin_m,
-                target: self.last_target.map(|(_, center_in_world)| Sphere {
-                    center_in_world,
-                    radius_m: self.config.target_exclusion_radius_m,
-                }),
-            };
-            let camera_frame = CameraFrame {
-                depth: &depth,
-                intrinsics: &frame.intrinsics,
-                world_from_camera,
-                range: frame.range,
-            };
-            match self.map.integrate_frame(&camera_frame, &exclusion) {
-                Ok(_) => frames_fused += 1,
-                Err(e) => rejected_frames.push((
-                    frame.camera_id.to_owned(),
-                    FrameRejection::Map(e.to_string()),
-                )),
-            }
-            timings.fusion_us += micros(t);
-        }
-
-        let t = Instant::now();
-        if frames_fused > 0 {
-            self.sdf.update(&self.map)?;
-        }
-        timings.sdf_us = micros(t);
+        let update = self.integrate(input.frames)?;
+        timings.decode_us = update.decode_us;
+        timings.fusion_us = update.fusion_us;
+        timings.sdf_us = update.sdf_us;
+        let MapUpdate {
+            frames_fused,
+            rejected_frames,
+            ..
+        } = update;
 
         let (nearest_obstacle_m, _) = self.ik.clearances(q, &self.sdf)?;
 
