@@ -520,9 +520,9 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let mut last_summary = Instant::now();
     // The map is updated as frames arrive, between steps, so that a step only plans: its
     // command leaves within a millisecond of the step's start instead of after the fusion
-    // and the distance field. A frame that arrives too close to the next step to be fused
-    // before it waits until the step has gone out.
-    let mut fusion_cost = FusionCost::new(Duration::from_millis(10));
+    // and the distance field. A frame that arrives just before a step is fused first and
+    // the step follows it (late by at most one fusion): deferring it instead would have the
+    // step plan on a map a whole period older, since the cameras' frames keep their phase.
     let mut since_step = MapUpdate::default();
     let mut newest_fused_stamp = 0i64;
 
@@ -534,20 +534,16 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             Trigger::Frame if since_step.frames_fused > 0 => last_step + period / 2,
             Trigger::Frame => last_step + period,
         };
-        // Wait for it, or for a frame there is time to fuse before it.
-        let budget = fusion_cost.budget();
+        // Wait for it, or for a frame.
         let frames_ready = {
             let guard = inputs
                 .lock()
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
             let wait = step_at.saturating_duration_since(Instant::now());
             let (guard, _) = new_frame
-                .wait_timeout_while(guard, wait, |g| {
-                    !(g.any_frame_fresh()
-                        && step_at.saturating_duration_since(Instant::now()) > budget)
-                })
+                .wait_timeout_while(guard, wait, |g| !g.any_frame_fresh())
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-            guard.any_frame_fresh() && step_at.saturating_duration_since(Instant::now()) > budget
+            guard.any_frame_fresh()
         };
 
         // Joint states first: a frame is fused at the camera's pose at its own stamp.
@@ -564,7 +560,6 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         }
 
         if frames_ready {
-            let started = Instant::now();
             let now = now_ns();
             let (frames, without_info) = {
                 let mut g = inputs
@@ -619,7 +614,6 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                             newest_fused_stamp = newest_fused_stamp.max(frame.stamp_ns);
                         }
                         since_step.merge(update);
-                        fusion_cost.record(started.elapsed());
                     }
                     Err(e) => {
                         if warn.ready("fusion failed") {
@@ -762,41 +756,6 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         .block_on(async { session.close().await })
         .map_err(|e| runtime_error(anyhow::anyhow!("{e}")))?;
     Ok(())
-}
-
-/// How long fusing a batch of frames takes: the 90th percentile of the last 32, plus a
-/// millisecond, so that a fusion started before a step rarely delays it.
-struct FusionCost {
-    recent: std::collections::VecDeque<Duration>,
-    initial: Duration,
-}
-
-impl FusionCost {
-    const WINDOW: usize = 32;
-
-    fn new(initial: Duration) -> Self {
-        Self {
-            recent: Default::default(),
-            initial,
-        }
-    }
-
-    fn record(&mut self, took: Duration) {
-        if self.recent.len() == Self::WINDOW {
-            self.recent.pop_front();
-        }
-        self.recent.push_back(took);
-    }
-
-    fn budget(&self) -> Duration {
-        if self.recent.is_empty() {
-            return self.initial;
-        }
-        let mut sorted: Vec<Duration> = self.recent.iter().copied().collect();
-        sorted.sort();
-        let p90 = sorted[(sorted.len() * 9 / 10).min(sorted.len() - 1)];
-        p90 + Duration::from_millis(1)
-    }
 }
 
 /// Where the arm comes to rest braking at each joint's acceleration limit from `q` at

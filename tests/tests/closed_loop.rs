@@ -378,12 +378,19 @@ async fn camera_clocks_200_ms_off_are_corrected_or_refused_never_fused_at_the_wr
         .wait_for_stderr("camera `external`: frame is", WAIT)
         .map_err(|e| anyhow!("{e}\nplanner: {}", run.planner_tail()))
         .unwrap();
-    // Only the corrected wrist frames are fused: never two frames in a step.
+    // Only the corrected wrist frames are fused: one camera's frames at 20 Hz, about one
+    // per step (the planner fuses frames as they arrive, so a step may count 0, 1 or 2),
+    // where both cameras' would be about two per step.
+    let watched = Instant::now();
     tokio::time::sleep(Duration::from_secs(2)).await;
     let statuses = run.statuses.snapshot();
-    assert!(statuses.iter().any(|s| s.message.frames_fused == 1));
+    let recent: Vec<_> = statuses.iter().filter(|s| s.at >= watched).collect();
+    let fused: u32 = recent.iter().map(|s| s.message.frames_fused).sum();
+    assert!(recent.len() >= 20, "{} steps in 2 s", recent.len());
+    assert!(fused > 0, "the corrected wrist frames are fused");
     assert!(
-        statuses.iter().all(|s| s.message.frames_fused <= 1),
-        "a frame behind by 200 ms was fused"
+        f64::from(fused) <= 1.3 * recent.len() as f64,
+        "{fused} frames fused in {} steps: a frame behind by 200 ms was fused",
+        recent.len()
     );
 }
