@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release -p sightline-eval --example step_trace -- \
 //!     case=s1-0 config=track_occl seed=0 resolution=320x240 [planner=FILE.toml] \
-//!     [command=ramp|target] [backoff=on|off]
+//!     [command=ramp|target] [backoff=on|off] [penetration=lateral|field] [cone=STEP]
 //! ```
 //!
 //! Prints one line per step: detection, the IK's verdict on the full step and after the
@@ -47,6 +47,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     config.optimizer.set_configuration(configuration);
     config.step_s = scenario.timing.step_s;
+    config.optimizer.occlusion.penetration = match get("penetration", "lateral").as_str() {
+        "field" => sightline_planner::config::Penetration::Field,
+        _ => sightline_planner::config::Penetration::Lateral,
+    };
     match get("backoff", "on").as_str() {
         "off" => config.backoff.enabled = false,
         _ => config.backoff.enabled = true,
