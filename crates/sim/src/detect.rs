@@ -1,10 +1,11 @@
-//! Marker detection for the lock-step loop, decided from geometry.
+//! Marker detection for the lock-step loop: the [`MarkerDetector`] seam, and detection
+//! decided from geometry ([`GeometricDetector`]).
 //!
-//! The target is detected when its centre is in the field of view and within range, some
-//! face's marker faces the camera within a set angle, and the line of sight to that face is
-//! not blocked by the arm, an obstacle or a static solid. The reported pose carries
-//! configurable noise. [`MarkerDetector`] is the seam where a detector working on rendered
-//! intensity images plugs in later.
+//! The geometric detector finds the target when its centre is in the field of view and
+//! within range, some face's marker faces the camera within a set angle, and the line of
+//! sight to that face is not blocked by the arm, an obstacle or a static solid. The reported
+//! pose carries configurable noise. The detector that reads rendered intensity images is
+//! [`crate::rendered::RenderedDetector`]; [`DetectionMode`] chooses between them.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
@@ -30,6 +31,67 @@ pub enum Miss {
     Occluded,
     /// The camera's frame was lost (dropout).
     NoFrame,
+    /// The image-based detector read no tag of the target in the image (whatever the
+    /// reason: too far, too oblique, blurred, hidden, out of view).
+    NotDetected,
+    /// The image-based detector could not run on this frame's input (a pose that is not
+    /// finite); [`crate::rendered::RenderedDetector::last_error`] says what.
+    BadInput,
+}
+
+/// Which detector the lock-step loop and the simulated edge camera use.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DetectionMode {
+    /// Decided from geometry, with pose noise ([`GeometricDetector`]): fast.
+    #[default]
+    Geometric,
+    /// The real AprilTag detector on a rendered intensity image
+    /// ([`crate::rendered::RenderedDetector`]).
+    Rendered,
+}
+
+impl DetectionMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            DetectionMode::Geometric => "geometric",
+            DetectionMode::Rendered => "rendered",
+        }
+    }
+}
+
+impl std::fmt::Display for DetectionMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for DetectionMode {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text.trim().to_ascii_lowercase().as_str() {
+            "geometric" => Ok(DetectionMode::Geometric),
+            "rendered" => Ok(DetectionMode::Rendered),
+            other => Err(format!(
+                "unknown detection mode {other:?} (expected geometric or rendered)"
+            )),
+        }
+    }
+}
+
+/// One tag an image-based detector read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeenTag {
+    pub id: u32,
+    /// The black border's corners in pixels: top-left, top-right, bottom-right, bottom-left
+    /// of the upright tag (`sightline_fiducial::TagDetection::corners_px`).
+    pub corners_px: [[f64; 2]; 4],
+    /// The tag's own pose (x right, y up as printed, z out of the face), when it fits.
+    pub camera_from_tag: Option<Isometry3<f64>>,
+    /// RMS corner reprojection error of the tag's own pose, or of the fused target pose
+    /// when the tag's own does not fit (pixels).
+    pub reprojection_error_px: f64,
 }
 
 /// One camera's detection result, as the wire's `MarkerDetections` carries it.
@@ -41,6 +103,13 @@ pub struct Detection {
     /// Bit i set when face i's marker was read (faces +x, −x, +y, −y, +z, −z).
     pub faces_seen: u8,
     pub miss: Option<Miss>,
+    /// The tags an image-based detector read (empty for the geometric detector).
+    #[serde(default)]
+    pub tags: Vec<SeenTag>,
+    /// RMS reprojection error of the fused target pose over every corner used (pixels);
+    /// `None` for the geometric detector.
+    #[serde(default)]
+    pub reprojection_error_px: Option<f64>,
 }
 
 impl Detection {
@@ -50,6 +119,8 @@ impl Detection {
             camera_from_target: Isometry3::identity(),
             faces_seen: 0,
             miss: Some(miss),
+            tags: Vec::new(),
+            reprojection_error_px: None,
         }
     }
 
@@ -68,14 +139,17 @@ pub struct CameraView {
     pub max_range_m: f64,
 }
 
-/// Everything a detector may look at. An image-based detector will take the rendered
-/// intensity image from here once the renderer produces one.
+/// Everything a detector may look at.
 #[derive(Debug, Clone, Copy)]
 pub struct DetectorInput<'a> {
     pub camera: CameraView,
     pub world: &'a World,
     /// The arm's collision capsules in the world frame.
     pub arm_capsules: &'a [Capsule],
+    /// The depth renderer's z-buffer of everything but the target, for this camera and
+    /// pose (`Renderer::depth_under_overlay_m`): what can hide the target. `None`: an
+    /// image-based detector renders it itself.
+    pub occluder_depth_m: Option<&'a [f32]>,
 }
 
 /// The seam for marker detection in the lock-step loop.
@@ -84,7 +158,7 @@ pub trait MarkerDetector {
 }
 
 /// Outward unit normals of the target's faces, in face-id order.
-const FACE_NORMALS: [[f64; 3]; 6] = [
+pub(crate) const FACE_NORMALS: [[f64; 3]; 6] = [
     [1.0, 0.0, 0.0],
     [-1.0, 0.0, 0.0],
     [0.0, 1.0, 0.0],
@@ -215,6 +289,8 @@ impl MarkerDetector for GeometricDetector {
                     camera_from_target,
                     faces_seen,
                     miss: None,
+                    tags: Vec::new(),
+                    reprojection_error_px: None,
                 }
             }
         }
@@ -260,6 +336,7 @@ mod tests {
                 camera,
                 world,
                 arm_capsules: arm,
+                occluder_depth_m: None,
             },
         )
     }
@@ -355,6 +432,7 @@ mod tests {
                     camera,
                     world: &world,
                     arm_capsules: &[],
+                    occluder_depth_m: None,
                 },
                 &mut rng,
             );

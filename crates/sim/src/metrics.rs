@@ -101,6 +101,33 @@ pub struct StepRecord {
     pub nearest_obstacle_id: Option<u32>,
     /// The step ended in a collision.
     pub collided: bool,
+    /// With rendered detection: what the image-based detector found beside the geometric
+    /// ground truth (`detected` and `miss` are then the detector's). `None` with the
+    /// geometric detection.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rendered: Option<RenderedStep>,
+}
+
+/// One step of rendered detection, beside what the geometric detection would have said.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RenderedStep {
+    /// The geometric detection's verdict on the same view: a face's marker in view, in
+    /// range, within its angle and unblocked (and why not).
+    pub geometric_visible: bool,
+    pub geometric_miss: Option<Miss>,
+    /// Faces whose tags were read (bit i: face i).
+    pub faces_seen: u8,
+    /// The fused pose's RMS reprojection error (px), when found.
+    pub reprojection_error_px: Option<f64>,
+    /// Distance from the found target centre to the true one (m), when found.
+    pub position_error_m: Option<f64>,
+    /// The target's speed relative to the camera, and the camera's turn rate, over the
+    /// step before the frame (ground truth; what blurs the image).
+    pub relative_speed_m_per_s: f64,
+    pub camera_turn_rad_per_s: f64,
+    /// The smallest angle between a face's normal and the direction from the face's
+    /// centre to the camera: how squarely the best face is seen (degrees).
+    pub best_face_angle_deg: f64,
 }
 
 /// The four metrics of one test.
@@ -207,6 +234,7 @@ mod tests {
             nearest_obstacle_m: Some(1.0 - f64::from(step) * 0.01),
             nearest_obstacle_id: Some(0),
             collided,
+            rendered: None,
         }
     }
 

@@ -90,6 +90,10 @@ pub struct Renderer {
     depth: Vec<f32>,
     incidence: Vec<f32>,
     primitives: Vec<LocalPrimitive>,
+    /// The z-buffer before the overlay bodies were drawn (see
+    /// [`Renderer::render_with_overlay`]): every surface but those, metres.
+    under_overlay: Vec<f32>,
+    has_under_overlay: bool,
     image: DepthImage,
     stats: RenderStats,
 }
@@ -106,6 +110,8 @@ impl Renderer {
             depth: vec![f32::INFINITY; n],
             incidence: vec![1.0; n],
             primitives: Vec::with_capacity(64),
+            under_overlay: Vec::new(),
+            has_under_overlay: false,
             image: DepthImage::zeros(k.width, k.height, sensor.depth_scale_m)
                 .expect("validated sensor: non-empty image, positive depth scale"),
             sensor,
@@ -135,8 +141,60 @@ impl Renderer {
         noise: Option<&mut R>,
     ) -> &DepthImage {
         self.trace(world_from_camera, scene);
+        self.has_under_overlay = false;
         self.finish(noise);
         &self.image
+    }
+
+    /// Renders `scene` and then `overlay` on top (one z-buffer: the image is the one
+    /// [`Renderer::render`] makes of both), keeping the exact depth of the scene without
+    /// the overlay for [`Renderer::depth_under_overlay_m`]. The simulator draws the target
+    /// as the overlay: what remains is what can hide it.
+    pub fn render_with_overlay<R: Rng>(
+        &mut self,
+        world_from_camera: &Isometry3<f64>,
+        scene: &SceneView<'_>,
+        overlay: &[Body],
+        noise: Option<&mut R>,
+    ) -> &DepthImage {
+        self.trace(world_from_camera, scene);
+        self.under_overlay.clear();
+        self.under_overlay.extend_from_slice(&self.depth);
+        self.has_under_overlay = true;
+        let camera_from_world = world_from_camera.inverse();
+        let first = self.primitives.len();
+        for body in overlay {
+            self.primitives
+                .push(LocalPrimitive::from_body(body, &camera_from_world));
+        }
+        let k = self.sensor.intrinsics;
+        let frustum_half_angle = frustum_half_angle(&k);
+        let max_range = self.sensor.max_range_m;
+        let mut target = Target {
+            depth: &mut self.depth,
+            incidence: &mut self.incidence,
+            ray_x: &self.ray_x,
+            ray_y: &self.ray_y,
+            width: k.width as usize,
+        };
+        for primitive in &self.primitives[first..] {
+            self.stats.primitives += 1;
+            let Some(rect) = screen_rect(primitive, &k, max_range, frustum_half_angle) else {
+                self.stats.culled += 1;
+                continue;
+            };
+            self.stats.pixel_tests += ((rect.1 - rect.0) * (rect.3 - rect.2)) as u64;
+            raster_primitive(&mut target, rect, primitive);
+        }
+        self.finish(noise);
+        &self.image
+    }
+
+    /// After [`Renderer::render_with_overlay`]: each pixel's exact optical-axis depth (m)
+    /// of the nearest surface other than the overlay bodies, row-major; infinite where the
+    /// ray meets nothing. `None` after a plain [`Renderer::render`].
+    pub fn depth_under_overlay_m(&self) -> Option<&[f32]> {
+        self.has_under_overlay.then_some(self.under_overlay.as_slice())
     }
 
     /// Casts every pixel's ray and keeps the nearest hit's z and incidence.

@@ -32,6 +32,8 @@ pub enum ScenarioError {
         value: String,
         reason: &'static str,
     },
+    #[error("invalid scenario: detection.rendered: {reason}")]
+    InvalidRendered { reason: String },
     #[error("unknown case {0:?} (expected one of s1-0, s1-1, s1-2, s2-stop, s2-move)")]
     UnknownCase(String),
 }
@@ -206,6 +208,112 @@ pub struct DetectionSpec {
     pub position_noise_m: f64,
     /// Standard deviation of the reported rotation, per axis of a small rotation (rad).
     pub rotation_noise_rad: f64,
+    /// The image-based detection (`--detection rendered`): how the wrist camera's
+    /// intensity image is rendered and read. The four fields above are the geometric
+    /// detection's only; the rendered one decides nothing from geometry.
+    #[serde(default)]
+    pub rendered: RenderedDetectionSpec,
+}
+
+/// Rendered detection: the target cube's real AprilTag patterns drawn into the camera's
+/// intensity image (hidden where the arm, an obstacle or a static solid is nearer), with
+/// blur, noise, lighting and motion blur, then read by `sightline_fiducial`'s detector.
+/// Every field has a default; `[detection.rendered]` may give any subset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderedDetectionSpec {
+    /// Exposure time (s): the target and the camera move during it (motion blur). 0: a
+    /// still image. Default 0.01.
+    pub exposure_s: f64,
+    /// Grey level of every other surface in view (floor, pedestal, people, the arm), 0–255.
+    /// Default 90.
+    pub surface_level: u8,
+    /// A found pose this recent (s) is the prior that settles a single tag's planar
+    /// ambiguity. 0: no prior. Default 0.5.
+    pub prior_max_age_s: f64,
+    /// The image: lighting, blur, sensor noise, reflectances, supersampling, motion samples
+    /// (`sightline_fiducial::RenderOptions`; its `seed` is replaced per frame by the test's
+    /// seeded stream, and `background_level` is the grey where nothing is in view).
+    pub image: sightline_fiducial::RenderOptions,
+    /// The AprilTag detector (`sightline_fiducial::DetectorConfig`). The default searches
+    /// quads at full resolution (`decimation = 1`): the cube's tags are small.
+    pub detector: sightline_fiducial::DetectorConfig,
+    /// Pose estimation and fusion (`sightline_fiducial::PoseConfig`).
+    pub pose: sightline_fiducial::PoseConfig,
+    /// The tags on the target. Default (absent): one 36h11 tag on each face of the cube,
+    /// ids 0–5 on faces +x, −x, +y, −y, +z, −z (the simulator's face order, which the
+    /// wire's marker ids follow), the black border 8/10 of the edge (printed to the face's
+    /// edges, AprilTag's white quiet zone filling the rest).
+    pub layout: Option<sightline_fiducial::TargetLayout>,
+}
+
+impl Default for RenderedDetectionSpec {
+    fn default() -> Self {
+        Self {
+            exposure_s: 0.01,
+            surface_level: 90,
+            prior_max_age_s: 0.5,
+            image: sightline_fiducial::RenderOptions::default(),
+            detector: sightline_fiducial::DetectorConfig {
+                decimation: 1.0,
+                ..sightline_fiducial::DetectorConfig::default()
+            },
+            pose: sightline_fiducial::PoseConfig::default(),
+            layout: None,
+        }
+    }
+}
+
+impl RenderedDetectionSpec {
+    /// The tag layout: the configured one, or the cube of `edge_m` with ids 0–5.
+    pub fn layout(
+        &self,
+        edge_m: f64,
+    ) -> Result<sightline_fiducial::TargetLayout, sightline_fiducial::FiducialError> {
+        match &self.layout {
+            Some(layout) => {
+                layout.validate()?;
+                Ok(layout.clone())
+            }
+            None => sightline_fiducial::TargetLayout::cube(edge_m, 0.8 * edge_m, [0, 1, 2, 3, 4, 5]),
+        }
+    }
+
+    /// Checks every value (the target's edge gives the default layout).
+    pub fn validate(&self, edge_m: f64) -> Result<(), ScenarioError> {
+        let invalid = |reason: String| ScenarioError::InvalidRendered { reason };
+        if !(self.exposure_s.is_finite() && (0.0..=0.5).contains(&self.exposure_s)) {
+            return Err(invalid(format!(
+                "exposure_s = {}: must be 0 to 0.5 s",
+                self.exposure_s
+            )));
+        }
+        if !(self.prior_max_age_s.is_finite() && self.prior_max_age_s >= 0.0) {
+            return Err(invalid(format!(
+                "prior_max_age_s = {}: must be finite and not negative",
+                self.prior_max_age_s
+            )));
+        }
+        self.image
+            .validate()
+            .map_err(|e| invalid(format!("image: {e}")))?;
+        self.detector
+            .validate()
+            .map_err(|e| invalid(format!("detector: {e}")))?;
+        self.pose
+            .validate()
+            .map_err(|e| invalid(format!("pose: {e}")))?;
+        let layout = self
+            .layout(edge_m)
+            .map_err(|e| invalid(format!("layout: {e}")))?;
+        if layout.family != self.detector.family {
+            return Err(invalid(format!(
+                "layout family {} differs from the detector's {}",
+                layout.family, self.detector.family
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Where a camera is: on the robot's tip link, or fixed in the world.
@@ -391,6 +499,7 @@ impl ScenarioFile {
                 });
             }
         }
+        self.detection.rendered.validate(self.target.edge_m)?;
         let s1 = &self.scenario1;
         s1.radius_m.check("scenario1.radius_m")?;
         s1.height_m.check("scenario1.height_m")?;
@@ -502,6 +611,49 @@ mod tests {
             ScenarioFile::from_toml(&text, "test"),
             Err(ScenarioError::Parse { .. })
         ));
+    }
+
+    #[test]
+    fn the_rendered_detection_section_documents_the_defaults_and_is_checked() {
+        let file = ScenarioFile::paper();
+        assert_eq!(file.detection.rendered, RenderedDetectionSpec::default());
+        for (from, to) in [
+            ("exposure_s = 0.01", "exposure_s = 0.01\nshutter = 1"),
+            ("decimation = 1.0", "decimation = 1.0\nspeed = 2"),
+            ("blur_sigma_px = 0.6", "blur_sigma_px = 0.6\nblurr = 1.0"),
+        ] {
+            let text = PAPER_SCENARIO_TOML.replace(from, to);
+            assert!(
+                matches!(
+                    ScenarioFile::from_toml(&text, "test"),
+                    Err(ScenarioError::Parse { .. })
+                ),
+                "{to:?} accepted"
+            );
+        }
+        for (from, to) in [
+            ("exposure_s = 0.01", "exposure_s = -0.01"),
+            ("blur_sigma_px = 0.6", "blur_sigma_px = 50.0"),
+            ("decimation = 1.0", "decimation = 0.0"),
+            ("motion_samples = 8", "motion_samples = 0"),
+        ] {
+            let text = PAPER_SCENARIO_TOML.replace(from, to);
+            let error = ScenarioFile::from_toml(&text, "test").unwrap_err();
+            assert!(
+                matches!(error, ScenarioError::InvalidRendered { .. }),
+                "{to}: {error}"
+            );
+        }
+        // A section without the rendered table takes the defaults.
+        let start = PAPER_SCENARIO_TOML.find("[detection.rendered]").unwrap();
+        let end = PAPER_SCENARIO_TOML.find("[wrist_camera]").unwrap();
+        let text = format!(
+            "{}{}",
+            &PAPER_SCENARIO_TOML[..start],
+            &PAPER_SCENARIO_TOML[end..]
+        );
+        let file = ScenarioFile::from_toml(&text, "test").unwrap();
+        assert_eq!(file.detection.rendered, RenderedDetectionSpec::default());
     }
 
     #[test]

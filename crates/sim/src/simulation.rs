@@ -15,12 +15,14 @@ use sightline_perception::{DepthCodec, DepthEncoder, PinholeIntrinsics, RangeLim
 use sightline_robot::{Capsule, RobotError, RobotModel, SimulatedArm};
 
 use crate::detect::{
-    CameraView, Detection, DetectorInput, GeometricDetector, MarkerDetector, Miss,
+    CameraView, Detection, DetectionMode, DetectorInput, GeometricDetector, MarkerDetector, Miss,
     target_visibility,
 };
 use crate::metrics::{
-    IkOutcome, MetricsRecorder, StepRecord, TermValues, TestMetrics, nearest_obstacle,
+    IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics,
+    nearest_obstacle,
 };
+use crate::rendered::{RenderedDetector, RenderedError};
 use crate::render::{DepthSensor, Renderer, SceneView, look_at};
 use crate::scenario::{Case, MountSpec, ScenarioFile};
 use crate::shapes::Body;
@@ -39,6 +41,8 @@ pub enum SimError {
     StartsInCollision { obstacle: u32 },
     #[error("the test is over (step {step}); no more steps")]
     Finished { step: u32 },
+    #[error(transparent)]
+    Rendered(#[from] RenderedError),
 }
 
 /// Where a camera is, as the wire's `CameraMount` says it.
@@ -159,6 +163,9 @@ pub struct SimOptions {
     /// Probability that a camera's frame (and for the wrist camera its detection) is lost in
     /// a step.
     pub camera_dropout: f64,
+    /// How the wrist camera's detection is made: from geometry (the default) or by the
+    /// AprilTag detector on a rendered image (`[detection.rendered]` of the scenario).
+    pub detection: DetectionMode,
 }
 
 impl Default for SimOptions {
@@ -166,6 +173,7 @@ impl Default for SimOptions {
         SimOptions {
             codec: DepthCodec::Rvl,
             camera_dropout: 0.0,
+            detection: DetectionMode::Geometric,
         }
     }
 }
@@ -175,7 +183,11 @@ impl Default for SimOptions {
 pub struct SimTimings {
     pub render_us: f64,
     pub encode_us: f64,
+    /// The whole detection: with rendered detection, making the image and reading it.
     pub detect_us: f64,
+    /// Rendered detection only: reading the image (AprilTag, corners, pose, fusion), the
+    /// part an edge camera runs on a real image.
+    pub detector_us: Option<f64>,
 }
 
 struct SimCamera {
@@ -199,6 +211,10 @@ pub struct Simulation {
     cameras: Vec<SimCamera>,
     wrist: usize,
     detector: GeometricDetector,
+    rendered: Option<RenderedDetector>,
+    /// The wrist camera's pose at the last observation, and its time (for the record's
+    /// relative speeds).
+    last_wrist: Option<(f64, Isometry3<f64>, nalgebra::Point3<f64>)>,
     encoder: DepthEncoder,
     link_poses: Vec<Isometry3<f64>>,
     capsules: Vec<Capsule>,
@@ -206,8 +222,10 @@ pub struct Simulation {
     step: u32,
     recorder: MetricsRecorder,
     observation: Option<Observation>,
-    /// Ground truth at the last observation: (visible, miss, distance, angle).
+    /// Ground truth at the last observation: (visible, miss, distance, angle), and with
+    /// rendered detection what the detector found.
     observed_truth: Option<(bool, Option<Miss>, f64, f64)>,
+    observed_rendered: Option<(bool, Option<Miss>, RenderedStep)>,
     timings: SimTimings,
 }
 
@@ -292,6 +310,13 @@ impl Simulation {
             };
             model.num_capsules()
         ];
+        let rendered = match options.detection {
+            DetectionMode::Geometric => None,
+            DetectionMode::Rendered => Some(RenderedDetector::new(
+                &file.detection.rendered,
+                file.target.edge_m,
+            )?),
+        };
         let mut sim = Simulation {
             file: file.clone(),
             case,
@@ -303,6 +328,8 @@ impl Simulation {
             cameras,
             wrist,
             detector: GeometricDetector::new(file.detection.clone()),
+            rendered,
+            last_wrist: None,
             encoder: DepthEncoder::new(sightline_perception::codec::DEFAULT_ZSTD_LEVEL)?,
             link_poses,
             capsules,
@@ -311,6 +338,7 @@ impl Simulation {
             recorder: MetricsRecorder::new(),
             observation: None,
             observed_truth: None,
+            observed_rendered: None,
             timings: SimTimings::default(),
         };
         sim.update_arm_geometry()?;
@@ -420,11 +448,34 @@ impl Simulation {
         self.timings
     }
 
+    /// The detection mode of this simulation.
+    pub fn detection_mode(&self) -> DetectionMode {
+        self.options.detection
+    }
+
+    /// The wrist camera's rendered detector (rendered detection only): its last image.
+    pub fn rendered_detector(&self) -> Option<&RenderedDetector> {
+        self.rendered.as_ref()
+    }
+
     /// Renders one camera's depth from its current pose with the step's noise (no encoding).
+    /// With rendered detection the wrist camera also keeps the depth of everything but the
+    /// target (the same image: one z-buffer), which is what hides the target's tags.
     pub fn render_camera(&mut self, camera: usize) -> &sightline_perception::DepthImage {
         let pose = self.world_from_camera(camera);
         self.bodies.clear();
-        self.bodies.extend(self.world.visible_bodies());
+        let overlay = self.rendered.is_some() && camera == self.wrist;
+        if overlay {
+            self.bodies.extend(
+                self.world
+                    .statics
+                    .iter()
+                    .copied()
+                    .chain(self.world.obstacles.iter().map(|o| o.body)),
+            );
+        } else {
+            self.bodies.extend(self.world.visible_bodies());
+        }
         let scene = SceneView {
             floor_z_m: Some(self.world.floor_z_m),
             bodies: &self.bodies,
@@ -437,9 +488,13 @@ impl Simulation {
                 step: self.step,
             },
         );
-        self.cameras[camera]
-            .renderer
-            .render(&pose, &scene, Some(&mut noise))
+        let renderer = &mut self.cameras[camera].renderer;
+        if overlay {
+            let target = [self.world.target.body()];
+            renderer.render_with_overlay(&pose, &scene, &target, Some(&mut noise))
+        } else {
+            renderer.render(&pose, &scene, Some(&mut noise))
+        }
     }
 
     /// Renders and encodes every camera, detects the target in the wrist camera and reads
@@ -504,13 +559,22 @@ impl Simulation {
             },
             world: &self.world,
             arm_capsules: &self.capsules,
+            occluder_depth_m: None,
         };
         let visibility = target_visibility(&self.file.detection, &input);
-        let detection = if wrist_dropped {
-            Detection::missed(Miss::NoFrame)
-        } else {
-            let mut noise = rng_stream(self.seed, Stream::DetectionNoise { step: self.step });
-            self.detector.detect(&input, &mut noise)
+        let mut noise = rng_stream(self.seed, Stream::DetectionNoise { step: self.step });
+        let detection = match (wrist_dropped, self.rendered.as_mut()) {
+            (true, _) => Detection::missed(Miss::NoFrame),
+            (false, None) => self.detector.detect(&input, &mut noise),
+            (false, Some(rendered)) => {
+                let input = DetectorInput {
+                    occluder_depth_m: self.cameras[self.wrist].renderer.depth_under_overlay_m(),
+                    ..input
+                };
+                let detection = rendered.detect(&input, &mut noise);
+                timings.detector_us = Some(rendered.timings().detector_us);
+                detection
+            }
         };
         timings.detect_us = started.elapsed().as_secs_f64() * 1e6;
         let target_in_camera = world_from_camera.inverse() * self.world.target.position_in_world;
@@ -521,6 +585,55 @@ impl Simulation {
             0.0
         };
         self.observed_truth = Some((visibility.is_ok(), visibility.err(), distance, angle));
+        self.observed_rendered = None;
+        let time_s = self.world.time_s;
+        if self.rendered.is_some() {
+            let truth = world_from_camera.inverse() * self.world.target.world_from_target();
+            let (relative_speed_m_per_s, camera_turn_rad_per_s) = match self.last_wrist {
+                Some((t, last_camera, last_target)) if time_s > t => {
+                    let dt = time_s - t;
+                    let before = last_camera.inverse() * last_target;
+                    (
+                        (truth.translation.vector - before.coords).norm() / dt,
+                        last_camera.rotation.angle_to(&world_from_camera.rotation) / dt,
+                    )
+                }
+                _ => (0.0, 0.0),
+            };
+            let found = detection.target_found;
+            let eye = Point3::from(world_from_camera.translation.vector);
+            let half = 0.5 * self.world.target.edge_m;
+            let best_face_angle_deg = crate::detect::FACE_NORMALS
+                .iter()
+                .map(|n| {
+                    let n = nalgebra::Vector3::from(*n);
+                    let to_eye = eye - (self.world.target.position_in_world + n * half);
+                    (n.dot(&to_eye) / to_eye.norm().max(1e-12))
+                        .clamp(-1.0, 1.0)
+                        .acos()
+                        .to_degrees()
+                })
+                .fold(180.0, f64::min);
+            self.observed_rendered = Some((
+                found,
+                detection.miss,
+                RenderedStep {
+                    geometric_visible: visibility.is_ok(),
+                    geometric_miss: visibility.err(),
+                    faces_seen: detection.faces_seen,
+                    reprojection_error_px: detection.reprojection_error_px,
+                    position_error_m: found.then(|| {
+                        (detection.camera_from_target.translation.vector
+                            - truth.translation.vector)
+                            .norm()
+                    }),
+                    relative_speed_m_per_s,
+                    camera_turn_rad_per_s,
+                    best_face_angle_deg,
+                },
+            ));
+        }
+        self.last_wrist = Some((time_s, world_from_camera, self.world.target.position_in_world));
         self.timings = timings;
         self.observation = Some(Observation {
             step: self.step,
@@ -557,10 +670,16 @@ impl Simulation {
             // A step without an observation: observe so the record has its ground truth.
             self.observe()?;
         }
-        let (visible, miss, distance, angle) = self
+        let (mut visible, mut miss, distance, angle) = self
             .observed_truth
             .take()
             .unwrap_or((false, None, 0.0, 0.0));
+        // With rendered detection, tracking is what the detector found.
+        let rendered = self.observed_rendered.take().map(|(found, why, step)| {
+            visible = found;
+            miss = why;
+            step
+        });
         match command {
             ArmCommand::Move {
                 positions,
@@ -593,7 +712,8 @@ impl Simulation {
             time_s: f64::from(self.step) * self.file.timing.step_s,
             target_distance_m: distance,
             target_angle_rad: angle,
-            // Tracking is ground truth: in view, in range, facing and unblocked.
+            // Tracking is ground truth (in view, in range, facing and unblocked) with the
+            // geometric detection, and the detector's finding with the rendered one.
             detected: visible,
             miss,
             ik: report.ik,
@@ -601,6 +721,7 @@ impl Simulation {
             nearest_obstacle_m: nearest,
             nearest_obstacle_id: nearest_id,
             collided,
+            rendered,
         };
         self.recorder.record(record);
         self.observation = None;
