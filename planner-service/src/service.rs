@@ -602,9 +602,9 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 }
                 if let (Some(stamp), Some(d)) = (detection_stamp, &camera.detection) {
                     camera.detection_fresh = false;
-                    let newer = sighting.as_ref().is_none_or(|(s, _, _)| stamp > *s);
+                    let newer = sighting.as_ref().is_none_or(|(s, _, _, _)| stamp > *s);
                     if let (true, Some(pose)) = (newer, d.camera_from_target) {
-                        sighting = Some((stamp, pose, mount));
+                        sighting = Some((stamp, pose, mount, reprojection_error_px(d)));
                     }
                 }
             }
@@ -672,10 +672,11 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         }
         let target = sighting
             .as_ref()
-            .map(|(stamp, pose, mount)| TargetSighting {
+            .map(|(stamp, pose, mount, error)| TargetSighting {
                 stamp_ns: *stamp,
                 camera_from_target: *pose,
                 mount,
+                reprojection_error_px: *error,
             });
         let out = match planner.step(&StepInput {
             stamp_ns: latest.received_ns,
@@ -695,6 +696,14 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             if warn.ready("rejected frame") {
                 warn!("camera `{camera}`: frame not fused: {why:?}");
             }
+        }
+        if let Some(why) = &out.target_rejected
+            && warn.ready("target rejected")
+        {
+            warn!(
+                "target sighting rejected: {why} ({} rejected so far)",
+                summary.rejected + 1
+            );
         }
         summary.add(&out);
 
@@ -780,6 +789,16 @@ fn hold_command(q: &[f64], qd: &[f64], limits: &[JointLimit]) -> (Vec<f64>, Vec<
     (positions, vec![0.0; q.len()])
 }
 
+/// The largest reprojection error of an image-detected marker (`None` when no marker came
+/// from an image: the simulator's geometric detection has none).
+fn reprojection_error_px(d: &sightline_schemas::MarkerDetections) -> Option<f64> {
+    d.markers
+        .iter()
+        .filter(|m| m.family != sightline_schemas::MarkerFamily::SimulatedGeometric)
+        .map(|m| m.reprojection_error_px)
+        .reduce(f64::max)
+}
+
 /// Counts over a few seconds of steps, for the log.
 #[derive(Debug, Default)]
 struct Summary {
@@ -787,6 +806,8 @@ struct Summary {
     moves: u64,
     ik_failures: u64,
     seen: u64,
+    /// Sightings the target gate turned away.
+    rejected: u64,
     frames: u64,
     total_us: Vec<f64>,
 }
@@ -797,6 +818,7 @@ impl Summary {
         self.moves += u64::from(matches!(out.command, Command::Move { .. }));
         self.ik_failures += u64::from(matches!(out.ik, StepIkOutcome::Ran(o) if !o.is_ok()));
         self.seen += u64::from(out.target_seen);
+        self.rejected += u64::from(out.target_rejected.is_some());
         self.frames += out.frames_fused as u64;
         self.total_us.push(out.timings.total_us);
     }
@@ -809,11 +831,12 @@ impl std::fmt::Display for Summary {
         let median = t.get(t.len() / 2).copied().unwrap_or(0.0);
         write!(
             f,
-            "{} steps: {} moves, {} IK failures, target seen {}, {} frames fused, step median {:.1} ms",
+            "{} steps: {} moves, {} IK failures, target seen {} ({} sightings rejected), {} frames fused, step median {:.1} ms",
             self.steps,
             self.moves,
             self.ik_failures,
             self.seen,
+            self.rejected,
             self.frames,
             median / 1000.0
         )

@@ -10,6 +10,8 @@
 //! - [`pose`]: how Δx_ee composes with the current camera pose.
 //! - [`reach`]: the [`ReachabilityScore`] trait F_reach reads.
 //! - [`optimizer`]: [`Optimizer::solve`], SLSQP or PANOC.
+//! - [`target`]: the target gate, which turns away sightings that do not fit the predicted
+//!   target position.
 
 pub mod config;
 pub mod optimizer;
@@ -17,6 +19,7 @@ pub mod pose;
 pub mod reach;
 pub mod rescale;
 pub mod step;
+pub mod target;
 pub mod terms;
 
 pub use config::{OptimizerConfig, SolverKind, UConfiguration};
@@ -28,6 +31,7 @@ pub use step::{
     BackoffConfig, CameraMount, Command, DepthInput, FrameRejection, Planner, PlannerConfig,
     PlannerError, StepIkOutcome, StepInput, StepOutput, StepTimings, TargetSighting,
 };
+pub use target::{TargetGate, TargetGateConfig, TargetRejection};
 pub use terms::TermValues;
 
 /// What can go wrong before or while optimising.

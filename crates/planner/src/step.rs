@@ -57,6 +57,9 @@ pub struct PlannerConfig {
     /// What the step does when the IK cannot meet the optimiser's goal. Default: back off
     /// along Δ (not in the paper; `backoff.enabled = false` is the paper's hold).
     pub backoff: BackoffConfig,
+    /// Which sightings are used: those that fit the predicted target position
+    /// ([`crate::target`]). Default on; `target_gate.enabled = false` uses every one.
+    pub target_gate: crate::target::TargetGateConfig,
 }
 
 /// The back-off: when the IK finds no configuration for the optimiser's goal
@@ -131,6 +134,7 @@ impl Default for PlannerConfig {
             optimizer: OptimizerConfig::default(),
             ik: StepIkConfig::default(),
             backoff: BackoffConfig::default(),
+            target_gate: crate::target::TargetGateConfig::default(),
         }
     }
 }
@@ -194,6 +198,9 @@ pub struct TargetSighting<'a> {
     pub stamp_ns: i64,
     pub camera_from_target: Isometry3<f64>,
     pub mount: &'a CameraMount,
+    /// The detector's reprojection error of this pose, pixels (`None`: not known, as for
+    /// the geometric detection); the target gate bounds it.
+    pub reprojection_error_px: Option<f64>,
 }
 
 /// Everything one step reads.
@@ -278,8 +285,10 @@ pub struct StepOutput {
     pub ik_full_step: StepIkOutcome,
     /// IK solves this step (1 + back-off attempts).
     pub ik_attempts: usize,
-    /// Whether a camera saw the target this step.
+    /// Whether a camera saw the target this step (and the target gate accepted it).
     pub target_seen: bool,
+    /// The target gate turned this step's sighting away, and why.
+    pub target_rejected: Option<crate::target::TargetRejection>,
     /// The target position the step tracked (the newest sighting, possibly held).
     pub target_in_world: Option<Point3<f64>>,
     /// The arm's smallest clearance to the mapped obstacles at the measured joints, metres
@@ -308,6 +317,7 @@ pub struct Planner {
     capsule_scratch: Vec<Capsule>,
     /// The newest target sighting: its stamp and position in the world.
     last_target: Option<(i64, Point3<f64>)>,
+    target_gate: crate::target::TargetGate,
     step: u64,
 }
 
@@ -376,6 +386,7 @@ impl Planner {
             decoder: DepthDecoder::new().map_err(PerceptionError::from)?,
             mount_links: HashMap::new(),
             last_target: None,
+            target_gate: crate::target::TargetGate::new(config.target_gate.clone())?,
             step: 0,
             config,
             model,
@@ -416,6 +427,7 @@ impl Planner {
         self.sdf.update(&self.map)?;
         self.history = JointHistory::new(self.config.joint_history_len);
         self.last_target = None;
+        self.target_gate.reset();
         self.step = 0;
         Ok(())
     }
@@ -478,7 +490,9 @@ impl Planner {
 
         // The target: a new sighting is placed in the world with its camera's pose at the
         // sighting's stamp.
+        // It is used only when it fits the predicted target position (`crate::target`).
         let mut target_seen = false;
+        let mut target_rejected = None;
         if let Some(sighting) = &input.target
             && let Some(q_then) = self.joints_at(sighting.stamp_ns)
         {
@@ -486,8 +500,14 @@ impl Planner {
             let target = world_from_camera * sighting.camera_from_target;
             let position = Point3::from(target.translation.vector);
             if position.coords.iter().all(|v| v.is_finite()) {
-                self.last_target = Some((sighting.stamp_ns, position));
-                target_seen = true;
+                let stamp = sighting.stamp_ns;
+                match self.target_gate.check(stamp, &position, sighting.reprojection_error_px) {
+                    Ok(()) => {
+                        self.last_target = Some((stamp, position));
+                        target_seen = true;
+                    }
+                    Err(why) => target_rejected = Some(why),
+                }
             }
         }
 
@@ -597,6 +617,7 @@ impl Planner {
             ik_full_step: StepIkOutcome::NotRun,
             ik_attempts: 0,
             target_seen,
+            target_rejected,
             target_in_world,
             nearest_obstacle_m,
             frames_fused,

@@ -81,6 +81,7 @@ fn a_seen_target_is_tracked_within_the_joint_velocity_bound() {
         stamp_ns: 0,
         camera_from_target: camera_from_target(&planner, &target, &Q0),
         mount: &mount,
+        reprojection_error_px: None,
     };
     let out = planner
         .step(&StepInput {
@@ -160,6 +161,7 @@ fn a_target_held_past_its_hold_time_is_dropped() {
         stamp_ns: 0,
         camera_from_target: camera_from_target(&planner, &target, &Q0),
         mount: &mount,
+        reprojection_error_px: None,
     };
     let mut q = Q0.to_vec();
     for step in 0..8 {
@@ -319,4 +321,47 @@ fn the_arm_seen_by_an_external_camera_never_enters_the_map() {
         planner.map().occupied_keys().is_empty(),
         "arm points entered the map"
     );
+}
+
+#[test]
+fn a_sighting_off_the_predicted_target_is_rejected_and_the_held_target_kept() {
+    let mut planner = planner(UConfiguration::TrackOccl);
+    let mount = wrist();
+    let target = Point3::new(-1.0, 2.1, 1.5);
+    let off = Point3::new(-1.0, 2.1, 2.0);
+    let q = Q0.to_vec();
+    for (step, (seen, error_px)) in [
+        (target, Some(0.4)),
+        (target, Some(0.4)),
+        // Half a metre off the prediction: rejected.
+        (off, Some(0.4)),
+        // Where the target is, but reprojecting badly: rejected.
+        (target, Some(9.0)),
+        (target, None),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let step = step as i64;
+        let sighting = TargetSighting {
+            stamp_ns: step * STEP_NS,
+            camera_from_target: camera_from_target(&planner, &seen, &q),
+            mount: &mount,
+            reprojection_error_px: error_px,
+        };
+        let out = planner
+            .step(&StepInput {
+                stamp_ns: step * STEP_NS,
+                joint_positions: &q,
+                frames: &[],
+                target: Some(sighting),
+            })
+            .unwrap();
+        let rejected = step == 2 || step == 3;
+        assert_eq!(out.target_rejected.is_some(), rejected, "step {step}");
+        assert_eq!(out.target_seen, !rejected, "step {step}");
+        // The tracked target stays the accepted one.
+        let tracked = out.target_in_world.unwrap();
+        assert!((tracked - target).norm() < 1e-6, "step {step}: {tracked}");
+    }
 }
