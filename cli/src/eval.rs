@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow};
 use sightline_eval::{
     CommandMode, ControllerFactory, EvalPlan, HoldStillFactory, MethodSettings, PlannerFactory,
-    RunOptions, ScriptedSweepFactory, format_diagnostics, format_stages, format_tables,
+    RunOptions, ScriptedSweepFactory, format_detection, format_diagnostics, format_stages,
+    format_tables,
     load_reach_map, reach_provider, run_plan, summarize, write_report,
 };
 use sightline_perception::DepthCodec;
@@ -16,7 +17,7 @@ use sightline_reach::{Progress, ReachMode, ReachQueryConfig};
 use sightline_robot::iiwa14;
 use sightline_sim::scenario::{Overrides, Range};
 use sightline_sim::simulation::load_robot;
-use sightline_sim::{Case, ScenarioFile};
+use sightline_sim::{Case, DetectionMode, ScenarioFile};
 
 use crate::exit::CliError;
 
@@ -53,6 +54,11 @@ pub struct Args {
     /// Depth codec of the simulated frames: raw, rvl, zstd, rvl_zstd.
     #[arg(long, default_value = "rvl")]
     codec: String,
+    /// How the wrist camera detects the target: `geometric` (decided from geometry with
+    /// pose noise; fast) or `rendered` (the AprilTag detector on a rendered intensity image
+    /// of the tagged cube, `[detection.rendered]` of the scenario file; slower).
+    #[arg(long, default_value = "geometric")]
+    detection: String,
     /// Harder: run scenario 1 with this many obstacles instead of 0, 1 and 2.
     #[arg(long)]
     obstacles: Option<u32>,
@@ -297,6 +303,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
     };
     let seeds = parse_seeds(&args.seeds).map_err(CliError::usage)?;
     let codec: DepthCodec = args.codec.parse().map_err(CliError::usage)?;
+    let detection: DetectionMode = args
+        .detection
+        .parse()
+        .map_err(|e: String| CliError::usage(anyhow!(e)))?;
     let mut method = MethodSettings {
         initial_joints_rad: scenario.robot.initial_joints_rad.clone(),
         ..MethodSettings::default()
@@ -309,6 +319,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         ..EvalPlan::paper(scenario)
     };
     plan.sim_options.codec = codec;
+    plan.sim_options.detection = detection;
     plan.sim_options.camera_dropout = args.camera_dropout.unwrap_or(0.0);
     let run = run_plan(
         &plan,
@@ -321,8 +332,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
     .map_err(CliError::failure)?;
     let mut summary = summarize(&run, factory.name(), [width, height], &plan.seeds);
     summary.method = method;
+    summary.detection = detection;
+    println!("Detection: {detection}");
     print!("{}", format_tables(&summary));
     print!("{}", format_diagnostics(&summary));
+    print!("{}", format_detection(&summary));
     print!("{}", format_stages(&summary));
     if let Some(path) = &args.json {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {

@@ -285,6 +285,7 @@ impl LiveScorer {
                 },
                 world,
                 arm_capsules: &self.capsules,
+                occluder_depth_m: None,
             };
             let visible = target_visibility(&self.file.detection, &input).map(|_| ());
             let target_in_camera = world_from_camera.inverse() * world.target.position_in_world;
@@ -346,6 +347,7 @@ impl LiveScorer {
             nearest_obstacle_m: open.nearest.map(|(d, _)| d),
             nearest_obstacle_id: open.nearest.map(|(_, id)| id),
             collided: open.collided,
+            rendered: None,
         };
         // After the first collision the recorder refuses further steps: the metrics stay
         // those of the paper's test, which ends there.

@@ -32,6 +32,10 @@ pub struct StepDiagnostics {
     pub step_fraction: Option<f64>,
     /// IK solves in the step.
     pub ik_attempts: u32,
+    /// The planner's target gate turned the step's sighting away (it did not fit the
+    /// predicted target position, or its reprojection error was too large).
+    #[serde(default)]
+    pub target_rejected: bool,
 }
 
 /// A controller's answer to one observation.

@@ -182,6 +182,7 @@ impl Controller for PlannerController {
             stamp_ns: observation.detection.stamp_ns,
             camera_from_target: detection.camera_from_target,
             mount: &wrist_mount,
+            reprojection_error_px: detection.reprojection_error_px,
         });
         let input = StepInput {
             stamp_ns: observation.stamp_ns,
@@ -227,6 +228,7 @@ impl Controller for PlannerController {
             full_step_ik_failed: matches!(output.ik_full_step, StepIkOutcome::Ran(o) if !o.is_ok()),
             step_fraction: output.step_fraction,
             ik_attempts: output.ik_attempts as u32,
+            target_rejected: output.target_rejected.is_some(),
         };
         self.last = Some(output);
         Ok(ControlOutput {

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 use sightline_planner::config::UConfiguration;
-use sightline_sim::Case;
+use sightline_sim::{Case, DetectionMode};
 
 use crate::run::{EvalRun, TestResult};
 
@@ -70,6 +70,50 @@ pub struct Row {
     pub failures_by_speed: Vec<u32>,
     #[serde(default)]
     pub diagnostics: RowDiagnostics,
+    /// With rendered detection: what the detector found against the geometric verdict.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detection: Option<RowDetection>,
+}
+
+/// Rendered detection in one row (averages over tests of per-test shares of the elapsed
+/// steps, like the tracking rate; errors over every found step of the row).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RowDetection {
+    /// Steps in which the geometric detection would have read a marker.
+    pub geometric_visible_rate: f64,
+    /// Steps the detector found the target (the row's tracking rate).
+    pub found_rate: f64,
+    /// Steps geometrically readable that the detector missed.
+    pub missed_visible_rate: f64,
+    /// Steps the detector found that geometry calls unreadable (a face past 60°, or a
+    /// face partly hidden whose centre is blocked).
+    pub found_not_visible_rate: f64,
+    /// Found steps' distance from the found to the true target centre: median, p95 (m),
+    /// and the share above 5 cm.
+    pub position_error_median_m: f64,
+    pub position_error_p95_m: f64,
+    pub position_error_over_5cm: f64,
+    /// Found steps' reprojection error: median (px).
+    pub reprojection_error_median_px: f64,
+}
+
+/// Of every step the geometric detection calls readable, the share the detector found,
+/// by one quantity's bins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FoundByBin {
+    pub label: String,
+    pub steps: u32,
+    pub found: u32,
+}
+
+/// Where the rendered detection fails: found shares of the geometrically readable steps by
+/// distance, by the best face's angle and by motion.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DetectionBreakdown {
+    pub by_distance: Vec<FoundByBin>,
+    pub by_face_angle: Vec<FoundByBin>,
+    pub by_camera_turn: Vec<FoundByBin>,
+    pub by_relative_speed: Vec<FoundByBin>,
 }
 
 /// How often the back-off acted in a row (averages over tests of per-test shares of the
@@ -81,6 +125,9 @@ pub struct RowDiagnostics {
     pub full_step_ik_failure_rate: f64,
     /// Steps that commanded a fraction of Δ below 1.
     pub backed_off_rate: f64,
+    /// Steps whose sighting the planner's target gate turned away.
+    #[serde(default)]
+    pub target_rejected_rate: f64,
 }
 
 /// How the run's method was set, for the record (`--json` and the printed header).
@@ -127,7 +174,7 @@ impl MethodSettings {
 }
 
 /// Median and p99 of one stage over every step (µs).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageStats {
     pub median_us: f64,
     pub p99_us: f64,
@@ -146,6 +193,12 @@ pub struct Stages {
     /// The simulator's own work per step: rendering and encoding both cameras.
     pub sim_render: StageStats,
     pub sim_encode: StageStats,
+    /// The wrist camera's detection per step: with rendered detection, making the image
+    /// and reading it; and the reading alone (AprilTag, corners, pose, fusion).
+    #[serde(default)]
+    pub sim_detect: StageStats,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector: Option<StageStats>,
 }
 
 /// The whole evaluation's numbers, as `--json` writes them.
@@ -160,6 +213,11 @@ pub struct Summary {
     pub stages: Stages,
     #[serde(default)]
     pub method: MethodSettings,
+    /// How the wrist camera's detection was made.
+    #[serde(default)]
+    pub detection: DetectionMode,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detection_breakdown: Option<DetectionBreakdown>,
 }
 
 /// The `q` quantile of ascending `sorted` values, at the rounded linear index (0 when
@@ -215,7 +273,110 @@ pub fn row_diagnostics(tests: &[&TestResult]) -> RowDiagnostics {
             .map(|t| share(t, &|d| d.step_fraction.is_some_and(|f| f < 1.0)))
             .sum::<f64>()
             / n,
+        target_rejected_rate: tests
+            .iter()
+            .map(|t| share(t, &|d| d.target_rejected))
+            .sum::<f64>()
+            / n,
     }
+}
+
+/// The row's rendered-detection figures, `None` when its tests ran geometric detection.
+pub fn row_detection(tests: &[&TestResult]) -> Option<RowDetection> {
+    if !tests
+        .iter()
+        .any(|t| t.records.iter().any(|r| r.rendered.is_some()))
+    {
+        return None;
+    }
+    let n = tests.len().max(1) as f64;
+    let share = |f: &dyn Fn(&sightline_sim::StepRecord, &sightline_sim::RenderedStep) -> bool| {
+        tests
+            .iter()
+            .map(|t| {
+                let steps = t.records.len().max(1) as f64;
+                t.records
+                    .iter()
+                    .filter(|r| r.rendered.as_ref().is_some_and(|d| f(r, d)))
+                    .count() as f64
+                    / steps
+            })
+            .sum::<f64>()
+            / n
+    };
+    let found_steps = || {
+        tests
+            .iter()
+            .flat_map(|t| t.records.iter())
+            .filter_map(|r| r.rendered.as_ref())
+    };
+    let mut position: Vec<f64> = found_steps().filter_map(|d| d.position_error_m).collect();
+    position.sort_by(f64::total_cmp);
+    let mut reprojection: Vec<f64> = found_steps()
+        .filter_map(|d| d.reprojection_error_px)
+        .collect();
+    reprojection.sort_by(f64::total_cmp);
+    Some(RowDetection {
+        geometric_visible_rate: share(&|_, d| d.geometric_visible),
+        found_rate: share(&|r, _| r.detected),
+        missed_visible_rate: share(&|r, d| d.geometric_visible && !r.detected),
+        found_not_visible_rate: share(&|r, d| !d.geometric_visible && r.detected),
+        position_error_median_m: quantile(&position, 0.5),
+        position_error_p95_m: quantile(&position, 0.95),
+        position_error_over_5cm: position.iter().filter(|&&e| e > 0.05).count() as f64
+            / position.len().max(1) as f64,
+        reprojection_error_median_px: quantile(&reprojection, 0.5),
+    })
+}
+
+/// Found shares of the geometrically readable steps of every test, by bins.
+pub fn detection_breakdown(run: &EvalRun) -> Option<DetectionBreakdown> {
+    let steps: Vec<(&sightline_sim::StepRecord, &sightline_sim::RenderedStep)> = run
+        .tests
+        .iter()
+        .flat_map(|t| t.records.iter())
+        .filter_map(|r| r.rendered.as_ref().map(|d| (r, d)))
+        .filter(|(_, d)| d.geometric_visible)
+        .collect();
+    if steps.is_empty() {
+        return None;
+    }
+    let bins = |edges: &[f64],
+                unit: &str,
+                value: &dyn Fn(&sightline_sim::StepRecord, &sightline_sim::RenderedStep) -> f64| {
+        let mut out: Vec<FoundByBin> = (0..=edges.len())
+            .map(|i| FoundByBin {
+                label: match i {
+                    0 => format!("< {}{unit}", edges[0]),
+                    i if i == edges.len() => format!(">= {}{unit}", edges[i - 1]),
+                    i => format!("{}-{}{unit}", edges[i - 1], edges[i]),
+                },
+                steps: 0,
+                found: 0,
+            })
+            .collect();
+        for (r, d) in &steps {
+            let v = value(r, d);
+            let i = edges.iter().take_while(|&&e| v >= e).count();
+            out[i].steps += 1;
+            out[i].found += u32::from(r.detected);
+        }
+        out
+    };
+    Some(DetectionBreakdown {
+        by_distance: bins(&[0.5, 0.75, 1.0, 1.25, 1.5], " m", &|r, _| {
+            r.target_distance_m
+        }),
+        by_face_angle: bins(&[20.0, 35.0, 45.0, 55.0], "°", &|_, d| {
+            d.best_face_angle_deg
+        }),
+        by_camera_turn: bins(&[0.25, 0.5, 1.0, 2.0], " rad/s", &|_, d| {
+            d.camera_turn_rad_per_s
+        }),
+        by_relative_speed: bins(&[0.25, 0.5, 1.0, 2.0], " m/s", &|_, d| {
+            d.relative_speed_m_per_s
+        }),
+    })
 }
 
 fn failures_by_speed(tests: &[&TestResult]) -> Vec<u32> {
@@ -260,6 +421,7 @@ pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &
                 paper: paper_numbers(case, configuration),
                 failures_by_speed: failures_by_speed(&tests),
                 diagnostics: row_diagnostics(&tests),
+                detection: row_detection(&tests),
             }
         })
         .collect();
@@ -273,7 +435,14 @@ pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &
         step: all(&|t| t.timings.stages.iter().map(|s| s.total_us).collect()),
         sim_render: all(&|t| t.timings.render_us.clone()),
         sim_encode: all(&|t| t.timings.encode_us.clone()),
+        sim_detect: all(&|t| t.timings.detect_us.clone()),
+        detector: run
+            .tests
+            .iter()
+            .any(|t| !t.timings.detector_us.is_empty())
+            .then(|| all(&|t| t.timings.detector_us.clone())),
     };
+    let detection_breakdown = detection_breakdown(run);
     Summary {
         controller: controller.to_owned(),
         resolution,
@@ -283,6 +452,12 @@ pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &
         rows,
         stages,
         method: MethodSettings::default(),
+        detection: if detection_breakdown.is_some() {
+            DetectionMode::Rendered
+        } else {
+            DetectionMode::Geometric
+        },
+        detection_breakdown,
     }
 }
 
@@ -379,19 +554,91 @@ pub fn format_diagnostics(summary: &Summary) -> String {
     );
     let _ = writeln!(
         out,
-        "{:<8}| {:<35}| {:>14} | {:>14} | {:>12}",
-        "case", "U", "full-step IK", "backed off", "IK failure"
+        "{:<8}| {:<35}| {:>14} | {:>14} | {:>12} | {:>14}",
+        "case", "U", "full-step IK", "backed off", "IK failure", "gate rejected"
     );
     for r in &summary.rows {
         let _ = writeln!(
             out,
-            "{:<8}| {:<35}| {:>14.2} | {:>14.2} | {:>12.2}",
+            "{:<8}| {:<35}| {:>14.2} | {:>14.2} | {:>12.2} | {:>14.3}",
             r.case,
             r.label,
             r.diagnostics.full_step_ik_failure_rate,
             r.diagnostics.backed_off_rate,
-            r.ours.ik_failure_rate
+            r.ours.ik_failure_rate,
+            r.diagnostics.target_rejected_rate
         );
+    }
+    out.push('\n');
+    out
+}
+
+/// Rendered detection per row and where it fails. Empty with geometric detection.
+pub fn format_detection(summary: &Summary) -> String {
+    let mut out = String::new();
+    if summary.rows.iter().all(|r| r.detection.is_none()) {
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "Rendered detection per row (shares of steps; errors of found poses)"
+    );
+    let _ = writeln!(
+        out,
+        "{:<8}| {:<35}| {:>8} | {:>8} | {:>8} | {:>8} | {:>9} | {:>9} | {:>7} | {:>8}",
+        "case",
+        "U",
+        "readable",
+        "found",
+        "missed",
+        "extra",
+        "pos med",
+        "pos p95",
+        ">5 cm",
+        "reproj"
+    );
+    for r in &summary.rows {
+        let Some(d) = r.detection else { continue };
+        let _ = writeln!(
+            out,
+            "{:<8}| {:<35}| {:>8.3} | {:>8.3} | {:>8.3} | {:>8.3} | {:>7.1}mm | {:>7.1}mm | {:>7.3} | {:>6.2}px",
+            r.case,
+            r.label,
+            d.geometric_visible_rate,
+            d.found_rate,
+            d.missed_visible_rate,
+            d.found_not_visible_rate,
+            d.position_error_median_m * 1e3,
+            d.position_error_p95_m * 1e3,
+            d.position_error_over_5cm,
+            d.reprojection_error_median_px
+        );
+    }
+    if let Some(b) = &summary.detection_breakdown {
+        let _ = writeln!(
+            out,
+            "\nFound / geometrically readable steps, by one quantity at a time"
+        );
+        for (title, bins) in [
+            ("distance", &b.by_distance),
+            ("best face angle", &b.by_face_angle),
+            ("camera turn rate", &b.by_camera_turn),
+            ("target speed rel. camera", &b.by_relative_speed),
+        ] {
+            let cells: Vec<String> = bins
+                .iter()
+                .map(|bin| {
+                    format!(
+                        "{}: {}/{} ({:.2})",
+                        bin.label,
+                        bin.found,
+                        bin.steps,
+                        f64::from(bin.found) / f64::from(bin.steps.max(1))
+                    )
+                })
+                .collect();
+            let _ = writeln!(out, "  {title:<26}{}", cells.join(", "));
+        }
     }
     out.push('\n');
     out
@@ -420,7 +667,11 @@ pub fn format_stages(summary: &Summary) -> String {
         ("whole step", s.step),
         ("sim: render both cameras", s.sim_render),
         ("sim: encode both cameras", s.sim_encode),
-    ] {
+        ("sim: wrist detection", s.sim_detect),
+    ]
+    .into_iter()
+    .chain(s.detector.map(|d| ("  of which AprilTag+pose", d)))
+    {
         let _ = writeln!(
             out,
             "{name:<28}{:>12.3}{:>12.3}",

@@ -80,6 +80,10 @@ pub struct TestTimings {
     pub stages: Vec<StageTimings>,
     pub render_us: Vec<f64>,
     pub encode_us: Vec<f64>,
+    /// The wrist camera's detection (with rendered detection: making the image and
+    /// reading it), and with rendered detection the reading alone.
+    pub detect_us: Vec<f64>,
+    pub detector_us: Vec<f64>,
     pub wall_s: f64,
 }
 
@@ -153,6 +157,8 @@ pub fn run_test(
         stages: Vec::with_capacity(steps),
         render_us: Vec::with_capacity(steps),
         encode_us: Vec::with_capacity(steps),
+        detect_us: Vec::with_capacity(steps),
+        detector_us: Vec::new(),
         wall_s: 0.0,
     };
     while !sim.finished() {
@@ -161,6 +167,8 @@ pub fn run_test(
         let sim_timings = sim.timings();
         timings.render_us.push(sim_timings.render_us);
         timings.encode_us.push(sim_timings.encode_us);
+        timings.detect_us.push(sim_timings.detect_us);
+        timings.detector_us.extend(sim_timings.detector_us);
         timings.stages.push(output.timings);
         diagnostics.push(output.diagnostics);
         sim.apply(&output.command, output.report)
