@@ -105,6 +105,10 @@ pub enum MarkerMode {
     Auto,
     /// Decided from the simulator's geometry (`sightline_sim::GeometricDetector`).
     Geometric,
+    /// The AprilTag detector on the camera's rendered intensity image
+    /// (`sightline_sim::RenderedDetector`, the scenario's `[detection.rendered]`): the
+    /// markers it read, their corners and reprojection errors, and the fused target pose.
+    Rendered,
     /// No detection: depth only.
     None,
 }

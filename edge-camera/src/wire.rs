@@ -255,9 +255,13 @@ pub fn target_from_face(face: u32, edge_m: f64) -> Isometry3<f64> {
     Isometry3::from_parts((n * 0.5 * edge_m).into(), rotation)
 }
 
-/// A geometric detection as the wire's `MarkerDetections`: one marker per face read (family
-/// `SimulatedGeometric`, its corners projected from the measured pose), and the fused
-/// target pose.
+/// A detection as the wire's `MarkerDetections`, with the fused target pose. An image
+/// detector's (the rendered detection's) markers are the tags it read: family
+/// `AprilTag36h11`, their image corners (top-left, top-right, bottom-right, bottom-left of
+/// the upright tag), their own poses (the target's pose times the tag's placement when
+/// the tag's own does not fit) and reprojection errors. A geometric detection has one
+/// marker per face read (family `SimulatedGeometric`, its corners projected from the
+/// measured pose, reprojection error 0).
 pub fn marker_detections(
     header: Header,
     camera_id: &str,
@@ -267,7 +271,25 @@ pub fn marker_detections(
     detect_us: f32,
 ) -> MarkerDetections {
     let mut markers = Vec::new();
-    if detection.target_found {
+    if detection.target_found && !detection.tags.is_empty() {
+        for tag in &detection.tags {
+            let camera_from_marker = tag.camera_from_tag.unwrap_or_else(|| {
+                // The tag's face on the cube, oriented as the wire's faces are.
+                detection.camera_from_target * target_from_face(tag.id, edge_m)
+            });
+            let finite = tag.corners_px.iter().flatten().all(|v| v.is_finite())
+                && tag.reprojection_error_px.is_finite();
+            if finite {
+                markers.push(Marker {
+                    id: tag.id,
+                    family: MarkerFamily::AprilTag36h11,
+                    corners_px: tag.corners_px,
+                    camera_from_marker,
+                    reprojection_error_px: tag.reprojection_error_px,
+                });
+            }
+        }
+    } else if detection.target_found {
         for face in detection.face_ids() {
             let camera_from_marker = detection.camera_from_target * target_from_face(face, edge_m);
             let h = 0.5 * edge_m;
@@ -425,6 +447,8 @@ mod tests {
             camera_from_target,
             faces_seen: 1 << 3,
             miss: None,
+            tags: Vec::new(),
+            reprojection_error_px: None,
         };
         let m = marker_detections(
             Header::new(5, 0, "wrist"),

@@ -12,8 +12,8 @@ use edge_camera::wire::{
 use edge_camera::{Skip, build_camera};
 use sightline_perception::DepthCodec;
 use sightline_schemas::{
-    BridgeMode, CameraInfo, DepthFrame, Header, JointState, MarkerDetections, MountKind,
-    WireMessage,
+    BridgeMode, CameraInfo, DepthFrame, Header, JointState, MarkerDetections, MarkerFamily,
+    MountKind, WireMessage,
 };
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation};
 
@@ -136,6 +136,49 @@ fn the_wrist_cameras_detection_is_the_simulators_and_the_external_one_detects_no
     forced.source.sim.markers = MarkerMode::Geometric;
     let mut forced = build_camera(&forced, std::path::Path::new(".")).unwrap();
     assert!(forced.tick(&inputs, T0_NS).unwrap().markers.is_some());
+}
+
+#[test]
+fn rendered_mode_publishes_the_tags_read_with_corners_and_reprojection_errors() {
+    let file = ScenarioFile::paper();
+    let options = SimOptions {
+        detection: sightline_sim::DetectionMode::Rendered,
+        ..SimOptions::default()
+    };
+    let mut sim = Simulation::new(&file, Case::Scenario2Stop, 3, options).unwrap();
+    let mut s = settings("wrist");
+    s.source.sim.markers = MarkerMode::Rendered;
+    let mut wrist = build_camera(&s, std::path::Path::new(".")).unwrap();
+    let inputs = inputs_from(&sim, wrist.joint_names().unwrap());
+    let out = wrist.tick(&inputs, T0_NS).unwrap();
+    let detections =
+        MarkerDetections::decode(out.markers.as_ref().expect("the wrist detects")).unwrap();
+    // The start pose looks squarely at the cube's -y face from 1 m: its tag (id 3) is read.
+    let pose = detections.camera_from_target.expect("the target is found");
+    assert_eq!(detections.markers.len(), 1, "{:?}", detections.markers);
+    let marker = &detections.markers[0];
+    assert_eq!(marker.id, 3);
+    assert_eq!(marker.family, MarkerFamily::AprilTag36h11);
+    assert!(
+        marker.reprojection_error_px > 0.0 && marker.reprojection_error_px < 1.0,
+        "{}",
+        marker.reprojection_error_px
+    );
+    // The corners are the tag's in the image: a square about fx * 0.064 m / 0.96 m wide
+    // around the image centre, not a projection of the fused pose.
+    let k = intrinsics_from_wire(&wrist.camera_info(T0_NS, 0).intrinsics);
+    let side = (marker.corners_px[1][0] - marker.corners_px[0][0]).abs();
+    assert!((side - k.fx * 0.064 / 0.96).abs() < 1.5, "{side}");
+    assert!(detections.detect_us > 0.0);
+    // The same detection as the lock-step simulator's rendered one, for the same world.
+    let expected = sim.observe().unwrap().detection.detection.clone();
+    assert!(expected.target_found);
+    assert!(
+        (pose.translation.vector - expected.camera_from_target.translation.vector).norm()
+            < 1e-9
+    );
+    let truth = sim.world_from_wrist_camera().inverse() * sim.world().target.position_in_world;
+    assert!((pose.translation.vector - truth.coords).norm() < 0.01);
 }
 
 #[test]

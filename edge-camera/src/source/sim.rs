@@ -1,11 +1,12 @@
 //! The simulator's camera: renders the world of the newest `WorldState`, with the arm at
 //! the joint state interpolated to that state's stamp, from the camera's pose (fixed, or
 //! FK of those joints for an eye-in-hand camera), with the scenario's intrinsics, range
-//! and depth noise; and, when set, detects the target from geometry.
+//! and depth noise; and, when set, detects the target from geometry or with the AprilTag
+//! detector on the rendered intensity image.
 //!
-//! It reuses the lock-step simulator's pieces (`Renderer`, `GeometricDetector`, the seeded
-//! noise streams), so a frame here is the frame `sightline_sim::Simulation` would render of
-//! the same world and joints.
+//! It reuses the lock-step simulator's pieces (`Renderer`, `GeometricDetector`,
+//! `RenderedDetector`, the seeded noise streams), so a frame here is the frame
+//! `sightline_sim::Simulation` would render of the same world and joints.
 
 use std::path::Path;
 use std::time::Instant;
@@ -17,8 +18,9 @@ use sightline_sim::detect::CameraView;
 use sightline_sim::scenario::CameraSpec;
 use sightline_sim::world::{Stream, rng_stream};
 use sightline_sim::{
-    Body, CameraMount, Case, DepthSensor, DetectorInput, GeometricDetector, MarkerDetector,
-    Renderer, ScenarioFile, SceneView, SimError, World,
+    Body, CameraMount, Case, DepthSensor, Detection, DetectorInput, GeometricDetector,
+    MarkerDetector, RenderedDetector, RenderedError, Renderer, ScenarioFile, SceneView, SimError,
+    World,
 };
 
 use super::{Capture, FrameSource, Skip};
@@ -35,6 +37,18 @@ pub enum SimSourceError {
     UnknownMountLink { camera: String, link: String },
     #[error("the scenario's robot: {0}")]
     Robot(#[from] SimError),
+    #[error("camera {camera}: {source}")]
+    Rendered {
+        camera: String,
+        source: RenderedError,
+    },
+}
+
+/// A simulated camera's marker detector.
+#[derive(Debug)]
+enum SimDetector {
+    Geometric(GeometricDetector),
+    Rendered(Box<RenderedDetector>),
 }
 
 /// The simulator's camera.
@@ -47,7 +61,7 @@ pub struct SimSource {
     /// The camera's place in the scenario file (0 wrist, 1 external): its noise stream.
     camera_index: u32,
     renderer: Renderer,
-    detector: Option<GeometricDetector>,
+    detector: Option<SimDetector>,
     noise: bool,
     world: World,
     bodies: Vec<Body>,
@@ -96,10 +110,22 @@ impl SimSource {
                 link,
             }
         })?;
-        let detect = match settings.source.sim.markers {
-            MarkerMode::Geometric => true,
-            MarkerMode::None => false,
-            MarkerMode::Auto => link_index.is_some(),
+        let detector = match settings.source.sim.markers {
+            MarkerMode::Geometric => Some(SimDetector::Geometric(GeometricDetector::new(
+                file.detection.clone(),
+            ))),
+            MarkerMode::Rendered => Some(SimDetector::Rendered(Box::new(
+                RenderedDetector::new(&file.detection.rendered, file.target.edge_m).map_err(
+                    |source| SimSourceError::Rendered {
+                        camera: spec.id.clone(),
+                        source,
+                    },
+                )?,
+            ))),
+            MarkerMode::None => None,
+            MarkerMode::Auto => link_index
+                .is_some()
+                .then(|| SimDetector::Geometric(GeometricDetector::new(file.detection.clone()))),
         };
         let sensor = DepthSensor::from_spec(spec);
         let description = CameraDescription {
@@ -126,7 +152,7 @@ impl SimSource {
             link_index,
             camera_index: camera_index as u32,
             renderer: Renderer::new(sensor),
-            detector: detect.then(|| GeometricDetector::new(file.detection.clone())),
+            detector,
             noise: sim.noise,
             world,
             bodies: Vec::new(),
@@ -154,6 +180,28 @@ impl SimSource {
             ) => self.link_poses[link] * link_from_camera,
             // Construction gives a robot-mounted camera its link.
             (CameraMount::RobotLink { .. }, None) => Isometry3::identity(),
+        }
+    }
+
+    /// The target's detection from `world_from_camera`, when this camera detects. A
+    /// rendered detector reads the depth of the scene rendered last (the target apart).
+    fn detect(&mut self, world_from_camera: Isometry3<f64>, seed: u64, step: u32) -> Option<Detection> {
+        let sensor = self.renderer.sensor();
+        let input = DetectorInput {
+            camera: CameraView {
+                world_from_camera,
+                intrinsics: sensor.intrinsics,
+                min_range_m: sensor.min_range_m,
+                max_range_m: sensor.max_range_m,
+            },
+            world: &self.world,
+            arm_capsules: &self.capsules,
+            occluder_depth_m: self.renderer.depth_under_overlay_m(),
+        };
+        let mut noise = rng_stream(seed, Stream::DetectionNoise { step });
+        match self.detector.as_mut()? {
+            SimDetector::Geometric(detector) => Some(detector.detect(&input, &mut noise)),
+            SimDetector::Rendered(detector) => Some(detector.detect(&input, &mut noise)),
         }
     }
 
@@ -191,24 +239,29 @@ impl FrameSource for SimSource {
         let world_from_camera = self.world_from_camera();
         let step = self.frame as u32;
         let seed = scene.world.seed;
-        let detection = self.detector.as_mut().map(|detector| {
-            let sensor = self.renderer.sensor();
-            let input = DetectorInput {
-                camera: CameraView {
-                    world_from_camera,
-                    intrinsics: sensor.intrinsics,
-                    min_range_m: sensor.min_range_m,
-                    max_range_m: sensor.max_range_m,
-                },
-                world: &self.world,
-                arm_capsules: &self.capsules,
-            };
-            let mut noise = rng_stream(seed, Stream::DetectionNoise { step });
-            detector.detect(&input, &mut noise)
-        });
-        let detected = Instant::now();
+        let rendered = matches!(self.detector, Some(SimDetector::Rendered(_)));
+        // Rendered detection reads the rendered scene, so the depth comes first (the
+        // target drawn last, keeping the depth of what can hide it); the geometric one
+        // needs no image.
+        let mut detect_us = 0.0;
+        let mut detection = None;
+        if !rendered {
+            detection = self.detect(world_from_camera, seed, step);
+            detect_us = started.elapsed().as_secs_f64() * 1e6;
+        }
+        let render_started = Instant::now();
         self.bodies.clear();
-        self.bodies.extend(self.world.visible_bodies());
+        if rendered {
+            self.bodies.extend(
+                self.world
+                    .statics
+                    .iter()
+                    .copied()
+                    .chain(self.world.obstacles.iter().map(|o| o.body)),
+            );
+        } else {
+            self.bodies.extend(self.world.visible_bodies());
+        }
         let view = SceneView {
             floor_z_m: Some(self.world.floor_z_m),
             bodies: &self.bodies,
@@ -221,17 +274,29 @@ impl FrameSource for SimSource {
                 step,
             },
         );
-        let image =
+        let noise = self.noise.then_some(&mut noise);
+        if rendered {
+            let target = [self.world.target.body()];
             self.renderer
-                .render(&world_from_camera, &view, self.noise.then_some(&mut noise));
+                .render_with_overlay(&world_from_camera, &view, &target, noise);
+        } else {
+            self.renderer.render(&world_from_camera, &view, noise);
+        }
+        let mut capture_us = render_started.elapsed().as_secs_f64() * 1e6;
+        if rendered {
+            capture_us += (render_started - started).as_secs_f64() * 1e6;
+            let detect_started = Instant::now();
+            detection = self.detect(world_from_camera, seed, step);
+            detect_us = detect_started.elapsed().as_secs_f64() * 1e6;
+        }
         self.frame += 1;
         Ok(Capture {
             stamp_ns: scene.world.header.stamp_ns,
-            image,
+            image: self.renderer.image(),
             detection,
             target_edge_m: self.world.target.edge_m,
-            capture_us: detected.elapsed().as_secs_f64() * 1e6,
-            detect_us: (detected - started).as_secs_f64() * 1e6,
+            capture_us,
+            detect_us,
         })
     }
 }
