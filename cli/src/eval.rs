@@ -7,8 +7,7 @@ use anyhow::{Context, anyhow};
 use sightline_eval::{
     CommandMode, ControllerFactory, EvalPlan, HoldStillFactory, MethodSettings, PlannerFactory,
     RunOptions, ScriptedSweepFactory, format_detection, format_diagnostics, format_stages,
-    format_tables,
-    load_reach_map, reach_provider, run_plan, summarize, write_report,
+    format_tables, load_reach_map, reach_provider, run_plan, summarize, write_report,
 };
 use sightline_perception::DepthCodec;
 use sightline_planner::BackoffConfig;

@@ -174,8 +174,7 @@ fn rendered_mode_publishes_the_tags_read_with_corners_and_reprojection_errors() 
     let expected = sim.observe().unwrap().detection.detection.clone();
     assert!(expected.target_found);
     assert!(
-        (pose.translation.vector - expected.camera_from_target.translation.vector).norm()
-            < 1e-9
+        (pose.translation.vector - expected.camera_from_target.translation.vector).norm() < 1e-9
     );
     let truth = sim.world_from_wrist_camera().inverse() * sim.world().target.position_in_world;
     assert!((pose.translation.vector - truth.coords).norm() < 0.01);

@@ -12,8 +12,12 @@ fn main() {
     let (w, h) = args
         .get(3)
         .and_then(|s| s.split_once('x'))
-        .map_or((320, 240), |(w, h)| (w.parse().expect("w"), h.parse().expect("h")));
-    let scenario = ScenarioFile::paper().with_resolution(w, h).expect("resolution");
+        .map_or((320, 240), |(w, h)| {
+            (w.parse().expect("w"), h.parse().expect("h"))
+        });
+    let scenario = ScenarioFile::paper()
+        .with_resolution(w, h)
+        .expect("resolution");
     let mut plan = EvalPlan::paper(scenario);
     plan.sim_options.detection = DetectionMode::Rendered;
     let spec = TestSpec {

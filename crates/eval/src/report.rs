@@ -341,28 +341,29 @@ pub fn detection_breakdown(run: &EvalRun) -> Option<DetectionBreakdown> {
     if steps.is_empty() {
         return None;
     }
-    let bins = |edges: &[f64],
-                unit: &str,
-                value: &dyn Fn(&sightline_sim::StepRecord, &sightline_sim::RenderedStep) -> f64| {
-        let mut out: Vec<FoundByBin> = (0..=edges.len())
-            .map(|i| FoundByBin {
-                label: match i {
-                    0 => format!("< {}{unit}", edges[0]),
-                    i if i == edges.len() => format!(">= {}{unit}", edges[i - 1]),
-                    i => format!("{}-{}{unit}", edges[i - 1], edges[i]),
-                },
-                steps: 0,
-                found: 0,
-            })
-            .collect();
-        for (r, d) in &steps {
-            let v = value(r, d);
-            let i = edges.iter().take_while(|&&e| v >= e).count();
-            out[i].steps += 1;
-            out[i].found += u32::from(r.detected);
-        }
-        out
-    };
+    let bins =
+        |edges: &[f64],
+         unit: &str,
+         value: &dyn Fn(&sightline_sim::StepRecord, &sightline_sim::RenderedStep) -> f64| {
+            let mut out: Vec<FoundByBin> = (0..=edges.len())
+                .map(|i| FoundByBin {
+                    label: match i {
+                        0 => format!("< {}{unit}", edges[0]),
+                        i if i == edges.len() => format!(">= {}{unit}", edges[i - 1]),
+                        i => format!("{}-{}{unit}", edges[i - 1], edges[i]),
+                    },
+                    steps: 0,
+                    found: 0,
+                })
+                .collect();
+            for (r, d) in &steps {
+                let v = value(r, d);
+                let i = edges.iter().take_while(|&&e| v >= e).count();
+                out[i].steps += 1;
+                out[i].found += u32::from(r.detected);
+            }
+            out
+        };
     Some(DetectionBreakdown {
         by_distance: bins(&[0.5, 0.75, 1.0, 1.25, 1.5], " m", &|r, _| {
             r.target_distance_m

@@ -96,7 +96,11 @@ fn rendered_detection_gives_the_same_results_run_to_run_and_finds_the_target() {
         assert!(!errors.is_empty());
         let mut sorted = errors.clone();
         sorted.sort_by(f64::total_cmp);
-        assert!(sorted[sorted.len() / 2] < 0.02, "median error {}", sorted[sorted.len() / 2]);
+        assert!(
+            sorted[sorted.len() / 2] < 0.02,
+            "median error {}",
+            sorted[sorted.len() / 2]
+        );
     }
     let summary = summarize(&one, "planner", [320, 240], &plan.seeds);
     assert_eq!(summary.detection, DetectionMode::Rendered);

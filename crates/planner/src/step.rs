@@ -501,7 +501,10 @@ impl Planner {
             let position = Point3::from(target.translation.vector);
             if position.coords.iter().all(|v| v.is_finite()) {
                 let stamp = sighting.stamp_ns;
-                match self.target_gate.check(stamp, &position, sighting.reprojection_error_px) {
+                match self
+                    .target_gate
+                    .check(stamp, &position, sighting.reprojection_error_px)
+                {
                     Ok(()) => {
                         self.last_target = Some((stamp, position));
                         target_seen = true;

@@ -208,8 +208,7 @@ impl TargetGate {
         if since_accepted_s >= self.config.reacquire_after_s {
             return Ok(true);
         }
-        let gate_m =
-            self.config.gate_m + self.config.gate_growth_m_per_s * since_accepted_s.abs();
+        let gate_m = self.config.gate_m + self.config.gate_growth_m_per_s * since_accepted_s.abs();
         let distance_m = (position - predicted).norm();
         if distance_m <= gate_m {
             Ok(false)
@@ -310,7 +309,10 @@ mod tests {
         let elsewhere = Point3::new(-1.0, 1.85, 1.0);
         let last_ns = 9 * STEP_NS;
         // Within the re-acquisition time (0.5 s later, gate 0.65 m): rejected...
-        assert!(gate.check(last_ns + 500_000_000, &elsewhere, Some(0.3)).is_err());
+        assert!(
+            gate.check(last_ns + 500_000_000, &elsewhere, Some(0.3))
+                .is_err()
+        );
         // ... and at 1 s after the last accepted sighting, accepted wherever it is.
         assert_eq!(
             gate.check(last_ns + 1_000_000_000, &elsewhere, Some(0.3)),

@@ -25,11 +25,9 @@ pub mod world;
 pub use detect::{
     Detection, DetectionMode, DetectorInput, GeometricDetector, MarkerDetector, Miss, SeenTag,
 };
-pub use metrics::{
-    IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics,
-};
-pub use rendered::{RenderedDetector, RenderedError};
+pub use metrics::{IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics};
 pub use render::{DepthImage, DepthSensor, Intrinsics, Renderer, SceneView};
+pub use rendered::{RenderedDetector, RenderedError};
 pub use scenario::{Case, Overrides, ScenarioError, ScenarioFile};
 pub use shapes::{Body, Shape};
 pub use simulation::{

@@ -194,7 +194,8 @@ impl Renderer {
     /// of the nearest surface other than the overlay bodies, row-major; infinite where the
     /// ray meets nothing. `None` after a plain [`Renderer::render`].
     pub fn depth_under_overlay_m(&self) -> Option<&[f32]> {
-        self.has_under_overlay.then_some(self.under_overlay.as_slice())
+        self.has_under_overlay
+            .then_some(self.under_overlay.as_slice())
     }
 
     /// Casts every pixel's ray and keeps the nearest hit's z and incidence.

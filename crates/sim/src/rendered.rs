@@ -272,7 +272,12 @@ impl RenderedDetector {
         let target_position = input.world.target.position_in_world;
         if !(finite_pose(&world_from_camera)
             && target_position.coords.iter().all(|v| v.is_finite())
-            && input.world.target.velocity_m_per_s.iter().all(|v| v.is_finite())
+            && input
+                .world
+                .target
+                .velocity_m_per_s
+                .iter()
+                .all(|v| v.is_finite())
             && time_s.is_finite())
         {
             return self.fail("the camera or target pose is not finite".to_owned());

@@ -275,7 +275,9 @@ impl RenderedDetectionSpec {
                 layout.validate()?;
                 Ok(layout.clone())
             }
-            None => sightline_fiducial::TargetLayout::cube(edge_m, 0.8 * edge_m, [0, 1, 2, 3, 4, 5]),
+            None => {
+                sightline_fiducial::TargetLayout::cube(edge_m, 0.8 * edge_m, [0, 1, 2, 3, 4, 5])
+            }
         }
     }
 

@@ -19,11 +19,10 @@ use crate::detect::{
     target_visibility,
 };
 use crate::metrics::{
-    IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics,
-    nearest_obstacle,
+    IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics, nearest_obstacle,
 };
-use crate::rendered::{RenderedDetector, RenderedError};
 use crate::render::{DepthSensor, Renderer, SceneView, look_at};
+use crate::rendered::{RenderedDetector, RenderedError};
 use crate::scenario::{Case, MountSpec, ScenarioFile};
 use crate::shapes::Body;
 use crate::world::{Stream, World, rng_stream};
@@ -623,8 +622,7 @@ impl Simulation {
                     faces_seen: detection.faces_seen,
                     reprojection_error_px: detection.reprojection_error_px,
                     position_error_m: found.then(|| {
-                        (detection.camera_from_target.translation.vector
-                            - truth.translation.vector)
+                        (detection.camera_from_target.translation.vector - truth.translation.vector)
                             .norm()
                     }),
                     relative_speed_m_per_s,
@@ -633,7 +631,11 @@ impl Simulation {
                 },
             ));
         }
-        self.last_wrist = Some((time_s, world_from_camera, self.world.target.position_in_world));
+        self.last_wrist = Some((
+            time_s,
+            world_from_camera,
+            self.world.target.position_in_world,
+        ));
         self.timings = timings;
         self.observation = Some(Observation {
             step: self.step,

@@ -185,7 +185,12 @@ impl SimSource {
 
     /// The target's detection from `world_from_camera`, when this camera detects. A
     /// rendered detector reads the depth of the scene rendered last (the target apart).
-    fn detect(&mut self, world_from_camera: Isometry3<f64>, seed: u64, step: u32) -> Option<Detection> {
+    fn detect(
+        &mut self,
+        world_from_camera: Isometry3<f64>,
+        seed: u64,
+        step: u32,
+    ) -> Option<Detection> {
         let sensor = self.renderer.sensor();
         let input = DetectorInput {
             camera: CameraView {
