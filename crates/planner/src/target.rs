@@ -194,7 +194,7 @@ impl TargetGate {
             return Ok(false);
         }
         if let Some(error_px) = reprojection_error_px
-            && !(error_px <= self.config.max_reprojection_error_px)
+            && (error_px.is_nan() || error_px > self.config.max_reprojection_error_px)
         {
             return Err(TargetRejection::ReprojectionError {
                 error_px,

@@ -47,7 +47,7 @@ pub enum SimSourceError {
 /// A simulated camera's marker detector.
 #[derive(Debug)]
 enum SimDetector {
-    Geometric(GeometricDetector),
+    Geometric(Box<GeometricDetector>),
     Rendered(Box<RenderedDetector>),
 }
 
@@ -111,8 +111,8 @@ impl SimSource {
             }
         })?;
         let detector = match settings.source.sim.markers {
-            MarkerMode::Geometric => Some(SimDetector::Geometric(GeometricDetector::new(
-                file.detection.clone(),
+            MarkerMode::Geometric => Some(SimDetector::Geometric(Box::new(
+                GeometricDetector::new(file.detection.clone()),
             ))),
             MarkerMode::Rendered => Some(SimDetector::Rendered(Box::new(
                 RenderedDetector::new(&file.detection.rendered, file.target.edge_m).map_err(
@@ -123,9 +123,9 @@ impl SimSource {
                 )?,
             ))),
             MarkerMode::None => None,
-            MarkerMode::Auto => link_index
-                .is_some()
-                .then(|| SimDetector::Geometric(GeometricDetector::new(file.detection.clone()))),
+            MarkerMode::Auto => link_index.is_some().then(|| {
+                SimDetector::Geometric(Box::new(GeometricDetector::new(file.detection.clone())))
+            }),
         };
         let sensor = DepthSensor::from_spec(spec);
         let description = CameraDescription {
