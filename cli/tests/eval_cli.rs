@@ -66,6 +66,7 @@ fn eval_rejects_bad_input_with_status_2() {
         vec!["eval", "--resolution", "big", "--controller", "hold"],
         vec!["eval", "--config", "everything", "--controller", "hold"],
         vec!["eval", "--camera-dropout", "2", "--controller", "hold"],
+        vec!["eval", "--detection", "magic", "--controller", "hold"],
     ] {
         let output = sightline().args(&args).output().expect("runs");
         assert_eq!(
@@ -75,4 +76,44 @@ fn eval_rejects_bad_input_with_status_2() {
             String::from_utf8_lossy(&output.stderr)
         );
     }
+}
+
+#[test]
+fn eval_with_rendered_detection_reports_what_the_detector_found() {
+    let dir = std::env::temp_dir().join(format!("sightline-eval-rendered-{}", std::process::id()));
+    let json = dir.join("summary.json");
+    let output = sightline()
+        .args([
+            "eval",
+            "--controller",
+            "hold",
+            "--case",
+            "s1-0",
+            "--config",
+            "all",
+        ])
+        .args(["--seeds", "0", "--resolution", "320x240", "--quiet"])
+        .args(["--detection", "rendered", "--json"])
+        .arg(&json)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("Detection: rendered"), "{stdout}");
+    assert!(stdout.contains("Rendered detection per row"), "{stdout}");
+    assert!(stdout.contains("of which AprilTag+pose"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json written"))
+            .expect("valid json");
+    assert_eq!(summary["detection"], "rendered");
+    // Holding still at the start pose, 1 m from the still-visible target: mostly found.
+    let found = summary["rows"][0]["detection"]["found_rate"]
+        .as_f64()
+        .expect("a found rate");
+    assert!(found > 0.3, "found {found}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
