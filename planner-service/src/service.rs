@@ -701,7 +701,7 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             && warn.ready("target rejected")
         {
             warn!(
-                "target sighting rejected: {why} ({} rejected so far)",
+                "target sighting rejected: {why} ({} rejected since the last status line)",
                 summary.rejected + 1
             );
         }
