@@ -7,7 +7,7 @@ use std::collections::{HashMap, VecDeque};
 use nalgebra::Isometry3;
 use sightline_planner::CameraMount;
 use sightline_schemas::{
-    CameraInfo, DepthFrame, JointState, MarkerDetections, MountKind, WireMessage,
+    CameraInfo, DepthFrame, JointState, MarkerDetections, MarkerFamily, MountKind, WireMessage,
 };
 
 /// Per-camera estimate of how far its clock runs ahead of ours.
@@ -88,6 +88,18 @@ pub struct TakenSighting {
     pub stamp_ns: i64,
     pub camera_from_target: Isometry3<f64>,
     pub mount: CameraMount,
+    /// The largest reprojection error of the markers read from an image (`None` when no
+    /// marker came from an image: the simulator's geometric detection has none).
+    pub reprojection_error_px: Option<f64>,
+}
+
+/// The largest reprojection error of an image-detected marker.
+fn reprojection_error_px(d: &MarkerDetections) -> Option<f64> {
+    d.markers
+        .iter()
+        .filter(|m| m.family != MarkerFamily::SimulatedGeometric)
+        .map(|m| m.reprojection_error_px)
+        .reduce(f64::max)
 }
 
 /// Everything heard so far.
@@ -267,17 +279,22 @@ impl Inputs {
             .map(|(id, _)| id.clone())
             .collect();
         for id in ids {
-            let found = self.cameras[&id]
-                .detection
-                .as_ref()
-                .and_then(|d| d.camera_from_target.map(|pose| (d.header.stamp_ns, pose)));
-            let corrected =
-                found.map(|(stamp, pose)| (self.corrected_stamp(&id, stamp, max_ahead_ns).0, pose));
+            let found = self.cameras[&id].detection.as_ref().and_then(|d| {
+                d.camera_from_target
+                    .map(|pose| (d.header.stamp_ns, pose, reprojection_error_px(d)))
+            });
+            let corrected = found.map(|(stamp, pose, error)| {
+                (
+                    self.corrected_stamp(&id, stamp, max_ahead_ns).0,
+                    pose,
+                    error,
+                )
+            });
             let Some(camera) = self.cameras.get_mut(&id) else {
                 continue;
             };
             camera.detection_fresh = false;
-            let (Some((stamp_ns, camera_from_target)), Some(mount)) =
+            let (Some((stamp_ns, camera_from_target, reprojection_error_px)), Some(mount)) =
                 (corrected, camera.mount.clone())
             else {
                 continue;
@@ -287,6 +304,7 @@ impl Inputs {
                     stamp_ns,
                     camera_from_target,
                     mount,
+                    reprojection_error_px,
                 });
             }
         }
@@ -423,6 +441,8 @@ mod tests {
         let taken = inputs.take_sighting(20_000_000).unwrap();
         assert_eq!(taken.stamp_ns, newer.header.stamp_ns);
         assert_eq!(Some(taken.camera_from_target), newer.camera_from_target);
+        // An AprilTag read from an image carries its reprojection error to the gate.
+        assert_eq!(taken.reprojection_error_px, Some(0.35));
         assert!(inputs.take_sighting(20_000_000).is_none());
         // A detection that did not find the target is consumed and gives no sighting.
         let mut missed = golden::marker_detections();

@@ -672,6 +672,7 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             stamp_ns: s.stamp_ns,
             camera_from_target: s.camera_from_target,
             mount: &s.mount,
+            reprojection_error_px: s.reprojection_error_px,
         });
         let mut out = match planner.step(&StepInput {
             stamp_ns: latest.received_ns,
@@ -687,6 +688,15 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 continue;
             }
         };
+
+        if let Some(why) = &out.target_rejected
+            && warn.ready("target rejected")
+        {
+            warn!(
+                "target sighting rejected: {why} ({} rejected since the last status line)",
+                summary.rejected + 1
+            );
+        }
 
         // A hold is a command too: stop where braking at the acceleration limit ends, at
         // rest. Sending nothing would leave the bridge's watchdog to stop the arm and make
@@ -785,6 +795,8 @@ struct Summary {
     moves: u64,
     ik_failures: u64,
     seen: u64,
+    /// Sightings the target gate turned away.
+    rejected: u64,
     frames: u64,
     total_us: Vec<f64>,
 }
@@ -795,6 +807,7 @@ impl Summary {
         self.moves += u64::from(matches!(out.command, Command::Move { .. }));
         self.ik_failures += u64::from(matches!(out.ik, StepIkOutcome::Ran(o) if !o.is_ok()));
         self.seen += u64::from(out.target_seen);
+        self.rejected += u64::from(out.target_rejected.is_some());
         self.frames += out.frames_fused as u64;
         self.total_us.push(out.timings.total_us);
     }
@@ -807,11 +820,12 @@ impl std::fmt::Display for Summary {
         let median = t.get(t.len() / 2).copied().unwrap_or(0.0);
         write!(
             f,
-            "{} steps: {} moves, {} IK failures, target seen {}, {} frames fused, step median {:.1} ms",
+            "{} steps: {} moves, {} IK failures, target seen {} ({} sightings rejected), {} frames fused, step median {:.1} ms",
             self.steps,
             self.moves,
             self.ik_failures,
             self.seen,
+            self.rejected,
             self.frames,
             median / 1000.0
         )
