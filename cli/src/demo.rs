@@ -46,6 +46,10 @@ pub struct Args {
     /// depth frame, at most at 20 Hz, at least every period).
     #[arg(long, default_value = "clock")]
     trigger: String,
+    /// How the wrist camera finds the target: `geometric` (decided from the simulator's
+    /// geometry) or `rendered` (the AprilTag detector on the camera's rendered image).
+    #[arg(long, default_value = "geometric")]
+    detection: String,
     /// Keep every process's log in this folder [default: a fresh temporary folder].
     #[arg(long, value_name = "DIR")]
     logs: Option<PathBuf>,
@@ -277,6 +281,21 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .with_context(|| format!("writing {}", planner_settings.display()))
         .map_err(CliError::failure)?;
     let planner_settings = planner_settings.display().to_string();
+    let wrist_settings = match args.detection.as_str() {
+        "geometric" => None,
+        "rendered" => {
+            let path = logs.join("edge-camera-wrist.toml");
+            std::fs::write(&path, "[source.sim]\nmarkers = \"rendered\"\n")
+                .with_context(|| format!("writing {}", path.display()))
+                .map_err(CliError::failure)?;
+            Some(path.display().to_string())
+        }
+        other => {
+            return Err(CliError::usage(anyhow!(
+                "--detection {other:?}: expected geometric or rendered"
+            )));
+        }
+    };
     println!(
         "demo: case {} seed {} for {:.0} s, U = {}, cameras {}x{}; logs in {}",
         args.scenario,
@@ -352,10 +371,14 @@ pub fn run(args: Args) -> Result<(), CliError> {
         } else {
             "edge-camera-external"
         };
+        let mut flags = vec!["--camera-id", camera, "--scenario", &scenario_arg];
+        if let (Some(path), "wrist") = (&wrist_settings, camera) {
+            flags.extend(["--settings", path.as_str()]);
+        }
         processes.push(Process::spawn(
             name,
             &dir.join("edge-camera"),
-            &spoke(&["--camera-id", camera, "--scenario", &scenario_arg]),
+            &spoke(&flags),
             &logs,
         )?);
     }
