@@ -465,13 +465,7 @@ impl Simulation {
         self.bodies.clear();
         let overlay = self.rendered.is_some() && camera == self.wrist;
         if overlay {
-            self.bodies.extend(
-                self.world
-                    .statics
-                    .iter()
-                    .copied()
-                    .chain(self.world.obstacles.iter().map(|o| o.body)),
-            );
+            self.bodies.extend(self.world.bodies_but_target());
         } else {
             self.bodies.extend(self.world.visible_bodies());
         }

@@ -490,11 +490,17 @@ impl World {
 
     /// Every solid an image can see except the arm: statics, obstacles and the target.
     pub fn visible_bodies(&self) -> impl Iterator<Item = Body> + '_ {
+        self.bodies_but_target()
+            .chain(std::iter::once(self.target.body()))
+    }
+
+    /// Every body but the target: the static solids and the obstacles, what can hide the
+    /// target's markers.
+    pub fn bodies_but_target(&self) -> impl Iterator<Item = Body> + '_ {
         self.statics
             .iter()
             .copied()
             .chain(self.obstacles.iter().map(|o| o.body))
-            .chain(std::iter::once(self.target.body()))
     }
 }
 

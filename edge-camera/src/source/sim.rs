@@ -257,13 +257,7 @@ impl FrameSource for SimSource {
         let render_started = Instant::now();
         self.bodies.clear();
         if rendered {
-            self.bodies.extend(
-                self.world
-                    .statics
-                    .iter()
-                    .copied()
-                    .chain(self.world.obstacles.iter().map(|o| o.body)),
-            );
+            self.bodies.extend(self.world.bodies_but_target());
         } else {
             self.bodies.extend(self.world.visible_bodies());
         }
