@@ -275,13 +275,17 @@ async fn killing_one_camera_leaves_the_loop_running_on_the_other() {
     })
     .await
     .unwrap();
-    let fused_one = later.iter().filter(|s| s.message.frames_fused == 1).count();
-    let fused_two = later.iter().filter(|s| s.message.frames_fused >= 2).count();
-    assert_eq!(fused_two, 0, "two frames fused after one camera died");
+    // One camera's frames at 20 Hz are about one per step (the planner fuses frames as they
+    // arrive, so a step counts 0, 1 or 2); both cameras' would be about two.
+    let fused: u32 = later.iter().map(|s| s.message.frames_fused).sum();
+    let steps = later.len() as f64;
     assert!(
-        fused_one * 2 >= later.len(),
-        "only {fused_one} of {} steps fused the wrist frame",
-        later.len()
+        f64::from(fused) <= 1.3 * steps,
+        "{fused} frames fused in {steps} steps after one camera died"
+    );
+    assert!(
+        f64::from(fused) >= 0.5 * steps,
+        "only {fused} wrist frames fused in {steps} steps"
     );
     // ... and keeps commanding the arm.
     let commands_after = run

@@ -756,8 +756,9 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     let settled = Instant::now() + Duration::from_millis(500);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let after = o.steps(settled, Instant::now());
-    let one = after.iter().filter(|s| s.message.frames_fused == 1).count();
-    let two = after.iter().filter(|s| s.message.frames_fused >= 2).count();
+    // One camera's frames at 20 Hz are about one per step (the planner fuses frames as
+    // they arrive, so a step counts 0, 1 or 2); both cameras' would be about two.
+    let fused: u32 = after.iter().map(|s| s.message.frames_fused).sum();
     let commands_after = o
         .commands
         .snapshot()
@@ -766,8 +767,8 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         .count();
     let seen = after.iter().filter(|s| s.message.target_seen).count();
     eprintln!(
-        "compose fault: external camera killed: {} steps in 2.5 s, {one} fused the wrist frame \
-         alone, {two} fused two, target seen in {seen}, {commands_after} commands",
+        "compose fault: external camera killed: {} steps in 2.5 s, {fused} frames fused, \
+         target seen in {seen}, {commands_after} commands",
         after.len()
     );
     assert!(
@@ -775,11 +776,14 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         "the planner stalled after a camera died\n{}",
         host.logs()
     );
-    assert_eq!(two, 0, "two frames fused after a camera died");
+    let steps = after.len() as f64;
     assert!(
-        one * 2 >= after.len(),
-        "only {one} of {} steps fused the wrist frame",
-        after.len()
+        f64::from(fused) <= 1.3 * steps,
+        "{fused} frames fused in {steps} steps after a camera died"
+    );
+    assert!(
+        f64::from(fused) >= 0.5 * steps,
+        "only {fused} wrist frames fused in {steps} steps"
     );
     assert!(
         commands_after > 0,

@@ -277,12 +277,7 @@ impl LiveScorer {
             let world_from_camera = self.link_poses[self.wrist_link];
             let sensor = &self.wrist_sensor;
             let input = DetectorInput {
-                camera: CameraView {
-                    world_from_camera,
-                    intrinsics: sensor.intrinsics,
-                    min_range_m: sensor.min_range_m,
-                    max_range_m: sensor.max_range_m,
-                },
+                camera: CameraView::of(sensor, world_from_camera),
                 world,
                 arm_capsules: &self.capsules,
                 occluder_depth_m: None,

@@ -13,7 +13,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use sightline_robot::Capsule;
 
-use crate::render::Intrinsics;
+use crate::render::{DepthSensor, Intrinsics};
 use crate::scenario::DetectionSpec;
 use crate::shapes::LocalPrimitive;
 use crate::world::World;
@@ -137,6 +137,18 @@ pub struct CameraView {
     pub intrinsics: Intrinsics,
     pub min_range_m: f64,
     pub max_range_m: f64,
+}
+
+impl CameraView {
+    /// The view of a camera with `sensor`'s intrinsics and range at `world_from_camera`.
+    pub fn of(sensor: &DepthSensor, world_from_camera: Isometry3<f64>) -> Self {
+        CameraView {
+            world_from_camera,
+            intrinsics: sensor.intrinsics,
+            min_range_m: sensor.min_range_m,
+            max_range_m: sensor.max_range_m,
+        }
+    }
 }
 
 /// Everything a detector may look at.

@@ -544,12 +544,7 @@ impl Simulation {
         let world_from_camera = self.world_from_camera(self.wrist);
         let sensor = self.cameras[self.wrist].renderer.sensor().clone();
         let input = DetectorInput {
-            camera: CameraView {
-                world_from_camera,
-                intrinsics: sensor.intrinsics,
-                min_range_m: sensor.min_range_m,
-                max_range_m: sensor.max_range_m,
-            },
+            camera: CameraView::of(&sensor, world_from_camera),
             world: &self.world,
             arm_capsules: &self.capsules,
             occluder_depth_m: None,

@@ -193,12 +193,7 @@ impl SimSource {
     ) -> Option<Detection> {
         let sensor = self.renderer.sensor();
         let input = DetectorInput {
-            camera: CameraView {
-                world_from_camera,
-                intrinsics: sensor.intrinsics,
-                min_range_m: sensor.min_range_m,
-                max_range_m: sensor.max_range_m,
-            },
+            camera: CameraView::of(sensor, world_from_camera),
             world: &self.world,
             arm_capsules: &self.capsules,
             occluder_depth_m: self.renderer.depth_under_overlay_m(),
