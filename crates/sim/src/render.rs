@@ -167,25 +167,7 @@ impl Renderer {
             self.primitives
                 .push(LocalPrimitive::from_body(body, &camera_from_world));
         }
-        let k = self.sensor.intrinsics;
-        let frustum_half_angle = frustum_half_angle(&k);
-        let max_range = self.sensor.max_range_m;
-        let mut target = Target {
-            depth: &mut self.depth,
-            incidence: &mut self.incidence,
-            ray_x: &self.ray_x,
-            ray_y: &self.ray_y,
-            width: k.width as usize,
-        };
-        for primitive in &self.primitives[first..] {
-            self.stats.primitives += 1;
-            let Some(rect) = screen_rect(primitive, &k, max_range, frustum_half_angle) else {
-                self.stats.culled += 1;
-                continue;
-            };
-            self.stats.pixel_tests += ((rect.1 - rect.0) * (rect.3 - rect.2)) as u64;
-            raster_primitive(&mut target, rect, primitive);
-        }
+        self.raster_from(first);
         self.finish(noise);
         &self.image
     }
@@ -216,10 +198,12 @@ impl Renderer {
         }
         self.depth.fill(f32::INFINITY);
         self.incidence.fill(1.0);
-        let mut stats = RenderStats {
-            primitives: self.primitives.len() as u32,
-            ..RenderStats::default()
-        };
+        self.stats = RenderStats::default();
+        self.raster_from(0);
+    }
+
+    /// Rasterises `primitives[first..]` into the z-buffer, counting them in the stats.
+    fn raster_from(&mut self, first: usize) {
         let k = self.sensor.intrinsics;
         let frustum_half_angle = frustum_half_angle(&k);
         let max_range = self.sensor.max_range_m;
@@ -230,15 +214,15 @@ impl Renderer {
             ray_y: &self.ray_y,
             width: k.width as usize,
         };
-        for primitive in &self.primitives {
+        for primitive in &self.primitives[first..] {
+            self.stats.primitives += 1;
             let Some(rect) = screen_rect(primitive, &k, max_range, frustum_half_angle) else {
-                stats.culled += 1;
+                self.stats.culled += 1;
                 continue;
             };
-            stats.pixel_tests += ((rect.1 - rect.0) * (rect.3 - rect.2)) as u64;
+            self.stats.pixel_tests += ((rect.1 - rect.0) * (rect.3 - rect.2)) as u64;
             raster_primitive(&mut target, rect, primitive);
         }
-        self.stats = stats;
     }
 
     /// Applies holes, noise, range limits and quantisation.
