@@ -70,21 +70,7 @@ impl<'a> NibbleWriter<'a> {
             self.put_bits(u64::from(entry & 0xFFFF), entry >> 16);
             return;
         }
-        let mut rest = value;
-        let mut code: u64 = 0;
-        let mut count = 0u32;
-        loop {
-            let mut nibble = u64::from(rest & 0x7);
-            rest >>= 3;
-            if rest != 0 {
-                nibble |= 0x8;
-            }
-            code = (code << 4) | nibble;
-            count += 4;
-            if rest == 0 {
-                break;
-            }
-        }
+        let (code, count) = vle_code(value);
         // At most 11 nibbles (44 bits): split so that each put is at most 32 bits.
         if count > 32 {
             self.put_bits(code >> 32, count - 32);
@@ -110,25 +96,33 @@ const fn build_vle_encode() -> [u32; 512] {
     let mut table = [0u32; 512];
     let mut value = 0;
     while value < 512 {
-        let mut rest = value as u32;
-        let mut code = 0u32;
-        let mut count = 0u32;
-        loop {
-            let mut nibble = rest & 0x7;
-            rest >>= 3;
-            if rest != 0 {
-                nibble |= 0x8;
-            }
-            code = (code << 4) | nibble;
-            count += 4;
-            if rest == 0 {
-                break;
-            }
-        }
-        table[value] = code | (count << 16);
+        let (code, count) = vle_code(value as u32);
+        // Three nibbles at most: the code fits in 12 bits.
+        table[value] = code as u32 | (count << 16);
         value += 1;
     }
     table
+}
+
+/// The variable-length code of `value` and its length in bits: 3 bits a nibble, lowest
+/// first (the first nibble highest in the code), top bit set on every nibble but the last.
+const fn vle_code(value: u32) -> (u64, u32) {
+    let mut rest = value;
+    let mut code: u64 = 0;
+    let mut count = 0u32;
+    loop {
+        let mut nibble = (rest & 0x7) as u64;
+        rest >>= 3;
+        if rest != 0 {
+            nibble |= 0x8;
+        }
+        code = (code << 4) | nibble;
+        count += 4;
+        if rest == 0 {
+            break;
+        }
+    }
+    (code, count)
 }
 
 /// The values of every 12-bit prefix (three nibbles) that holds a whole code:
