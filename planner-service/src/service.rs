@@ -526,47 +526,42 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let mut since_step = MapUpdate::default();
     let mut newest_fused_stamp = 0i64;
 
+    // When the next step is due: on the clock, or (frame trigger) half a period after the
+    // last one once a frame has been fused since, and a period after it at the latest.
+    let step_at = |next_tick: Instant, last_step: Instant, fused_since: bool| match settings.trigger
+    {
+        Trigger::Clock => next_tick,
+        Trigger::Frame if fused_since => last_step + period / 2,
+        Trigger::Frame => last_step + period,
+    };
+
     while !stop.load(Ordering::SeqCst) && deadline.is_none_or(|d| Instant::now() < d) {
-        // When the next step is due: on the clock, or (frame trigger) half a period after
-        // the last one once a frame has been fused, and a period after it at the latest.
-        let step_at = match settings.trigger {
-            Trigger::Clock => next_tick,
-            Trigger::Frame if since_step.frames_fused > 0 => last_step + period / 2,
-            Trigger::Frame => last_step + period,
-        };
-        // Wait for it, or for a frame.
-        let frames_ready = {
+        // Wait for the step, or for a frame; then take the joint states and any frames.
+        let due_at = step_at(next_tick, last_step, since_step.frames_fused > 0);
+        let (states, latest, frames) = {
             let guard = inputs
                 .lock()
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-            let wait = step_at.saturating_duration_since(Instant::now());
-            let (guard, _) = new_frame
+            let wait = due_at.saturating_duration_since(Instant::now());
+            let (mut g, _) = new_frame
                 .wait_timeout_while(guard, wait, |g| !g.any_frame_fresh())
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-            guard.any_frame_fresh()
+            let frames = g.any_frame_fresh().then(|| g.take_frames(max_ahead_ns));
+            (
+                std::mem::take(&mut g.new_states),
+                g.latest_state.clone(),
+                frames,
+            )
         };
-
         // Joint states first: a frame is fused at the camera's pose at its own stamp.
-        let (states, latest) = {
-            let mut g = inputs
-                .lock()
-                .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-            (std::mem::take(&mut g.new_states), g.latest_state.clone())
-        };
-        // Joint states are placed on our clock by their arrival (the bridge publishes
-        // at 250 Hz over a millisecond-latency link, so this costs well under a step).
+        // They are placed on our clock by their arrival (the bridge publishes at 250 Hz over
+        // a millisecond-latency link, so this costs well under a step).
         for state in &states {
             planner.record_joint_state(state.received_ns, &state.positions);
         }
 
-        if frames_ready {
+        if let Some((frames, without_info)) = frames {
             let now = now_ns();
-            let (frames, without_info) = {
-                let mut g = inputs
-                    .lock()
-                    .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-                g.take_frames(max_ahead_ns)
-            };
             for camera in &without_info {
                 if warn.ready("no camera info") {
                     warn!(
@@ -624,16 +619,9 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             }
         }
 
-        // Step now?
+        // Step now? (A fusion may have made a frame-triggered step due sooner.)
         let now_instant = Instant::now();
-        let due = match settings.trigger {
-            Trigger::Clock => now_instant >= next_tick,
-            Trigger::Frame => {
-                now_instant >= last_step + period
-                    || (since_step.frames_fused > 0 && now_instant >= last_step + period / 2)
-            }
-        };
-        if !due {
+        if now_instant < step_at(next_tick, last_step, since_step.frames_fused > 0) {
             continue;
         }
         if settings.trigger == Trigger::Clock {
@@ -735,11 +723,7 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         }
         // The status reports the map updates since the last step beside the step's own
         // timings (`total_us` is the step's: target, optimisation and IK).
-        out.frames_fused = update.frames_fused;
-        out.rejected_frames = update.rejected_frames;
-        out.timings.decode_us = update.decode_us;
-        out.timings.fusion_us = update.fusion_us;
-        out.timings.sdf_us = update.sdf_us;
+        out.set_map_update(update);
         summary.add(&out);
         let age_ms = if newest_fused_stamp > 0 {
             ((now - newest_fused_stamp) as f32 / 1e6).max(0.0)

@@ -321,6 +321,19 @@ pub struct StepOutput {
     pub timings: StepTimings,
 }
 
+impl StepOutput {
+    /// Reports `update` as this step's map update: its frames, rejections and the decode,
+    /// fusion and distance-field times (a service that fuses between steps reports there
+    /// what it fused since the last step).
+    pub fn set_map_update(&mut self, update: MapUpdate) {
+        self.frames_fused = update.frames_fused;
+        self.rejected_frames = update.rejected_frames;
+        self.timings.decode_us = update.decode_us;
+        self.timings.fusion_us = update.fusion_us;
+        self.timings.sdf_us = update.sdf_us;
+    }
+}
+
 /// The planner: its configuration, the robot, the map and its distance field, the
 /// reachability score, and the little state a step carries over (joint history, target).
 pub struct Planner {
@@ -497,7 +510,6 @@ impl Planner {
     /// service can call it as frames arrive, between steps, and step with no frames.
     pub fn integrate(&mut self, frames: &[DepthInput<'_>]) -> Result<MapUpdate, PlannerError> {
         let mut update = MapUpdate::default();
-        // Decode and fuse every frame at its own stamp's camera pose.
         for frame in frames {
             let t = Instant::now();
             let mut pixels = vec![0u16; frame.intrinsics.pixel_count()];
@@ -599,7 +611,6 @@ impl Planner {
         self.history.push(input.stamp_ns, q);
         let step = self.step;
         self.step += 1;
-        let mut timings = StepTimings::default();
 
         // The target: a new sighting is placed in the world with its camera's pose at the
         // sighting's stamp.
@@ -628,14 +639,6 @@ impl Planner {
         }
 
         let update = self.integrate(input.frames)?;
-        timings.decode_us = update.decode_us;
-        timings.fusion_us = update.fusion_us;
-        timings.sdf_us = update.sdf_us;
-        let MapUpdate {
-            frames_fused,
-            rejected_frames,
-            ..
-        } = update;
 
         let (nearest_obstacle_m, _) = self.ik.clearances(q, &self.sdf)?;
 
@@ -662,10 +665,11 @@ impl Planner {
             target_rejected,
             target_in_world,
             nearest_obstacle_m,
-            frames_fused,
-            rejected_frames,
-            timings,
+            frames_fused: 0,
+            rejected_frames: Vec::new(),
+            timings: StepTimings::default(),
         };
+        output.set_map_update(update);
         let Some(target) = target_in_world else {
             output.timings.total_us = micros(started);
             return Ok(output);
