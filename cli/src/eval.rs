@@ -87,6 +87,10 @@ pub struct Args {
     /// back-off along Δ).
     #[arg(long)]
     no_backoff: bool,
+    /// With the back-off on: hold when no fraction of Δ is met, instead of sending the
+    /// arm to the closest configuration the IK reached (when that lowers U).
+    #[arg(long)]
+    no_closest: bool,
     /// What d_Λ is where an obstacle cuts the view cone: `lateral` (the sideways
     /// translation that clears the cone) or `field` (the distance field's own value inside
     /// the mapped shell).
@@ -239,6 +243,10 @@ fn planner_factory(
     if args.no_backoff {
         factory.config.backoff = BackoffConfig::paper();
     }
+    if args.no_closest {
+        factory.config.backoff.closest = false;
+    }
+    settings.closest = factory.config.backoff.enabled && factory.config.backoff.closest;
     settings.backoff_fractions = factory
         .config
         .backoff

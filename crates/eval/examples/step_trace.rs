@@ -61,6 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut sim = Simulation::new(&scenario, case, seed, SimOptions::default())?;
     // F_reach reads the cached reachability map of the shipped arm (built on first use).
+    let mut reach_for_dump = None;
     let reach = if config.optimizer.reach.enabled {
         let map = sightline_eval::load_reach_map(
             sim.model(),
@@ -73,6 +74,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             *sim.model().world_from_base(),
             sightline_reach::ReachQueryConfig::default(),
         );
+        reach_for_dump = Some(provider());
         Some(provider())
     } else {
         None
@@ -85,6 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut controller = PlannerController::new(planner, spec, command_mode);
     let cone_dump: Option<u64> = args.get("cone").map(|v| v.parse()).transpose()?;
+    let solve_dump: Option<u64> = args.get("solve").map(|v| v.parse()).transpose()?;
     let mut outcomes: BTreeMap<String, u32> = BTreeMap::new();
     println!("step det ik_full ik frac |dp| |dphi| track occl col reach d theta nearest q");
     while !sim.finished() {
@@ -110,6 +113,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         {
             dump_cone(&controller, &sim, &q, &target)?;
         }
+        if let (Some(dump), Some(target)) = (solve_dump, last.target_in_world)
+            && dump == last.step
+        {
+            dump_solve(&controller, &sim, &q, &target, reach_for_dump.as_deref())?;
+        }
         let record = sim.apply(&out.command, out.report)?.clone();
         println!(
             "{:3} {} {:40} {:40} {:4} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {:.3} {} [{}]",
@@ -117,8 +125,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             u8::from(detected),
             name(&last.ik_full_step),
             name(&last.ik),
-            last.step_fraction
-                .map_or("-".to_owned(), |f| format!("{f}")),
+            last.step_fraction.map_or(
+                if last.closest_commanded { "c" } else { "-" }.to_owned(),
+                |f| format!("{f}")
+            ),
             dp,
             dphi,
             t.map_or(0.0, |t| t.track),
@@ -142,6 +152,60 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "collided {} at {:?}, elapsed {}, ik failure {:.3}, tracking {:.3}",
         m.collided, m.collision_step, m.elapsed_steps, m.ik_failure_rate, m.tracking_rate
     );
+    Ok(())
+}
+
+/// The optimiser's solve at the step's measured joints with the run's full configuration:
+/// its status, Δ, U before and after, and each term's value and gradient at Δ = 0
+/// (`solve=STEP`).
+fn dump_solve(
+    controller: &PlannerController,
+    sim: &Simulation,
+    q: &[f64],
+    target: &nalgebra::Point3<f64>,
+    reach: Option<&(dyn sightline_planner::ReachabilityScore + Send)>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let model = sim.model();
+    let mut poses = vec![nalgebra::Isometry3::identity(); model.num_links()];
+    model.fk_all_in_world(q, &mut poses)?;
+    let pose = poses[model.tip_index()];
+    let sdf = controller.planner().sdf();
+    let full = controller.planner().config().optimizer.clone();
+    let reach = reach.map(|r| r as &dyn sightline_planner::ReachabilityScore);
+    let optimizer = sightline_planner::Optimizer::new(full.clone())?;
+    let solved = optimizer.solve(&pose, target, sdf, reach)?;
+    println!(
+        "solve at {:?}: {:?} after {} iterations ({} evaluations), delta {:?}, U {:.3} -> {:.3}",
+        pose.translation.vector.as_slice(),
+        solved.status,
+        solved.iterations,
+        solved.evaluations,
+        solved.delta.map(|v| (v * 1000.0).round() / 1000.0),
+        solved.terms_at_start.total,
+        solved.terms.total
+    );
+    for (name, keep) in [("track", 0), ("occl", 1), ("col", 2), ("reach", 3)] {
+        let mut one = full.clone();
+        one.track.enabled = keep == 0;
+        one.occlusion.enabled = keep == 1;
+        one.collision.enabled = keep == 2;
+        one.reach.enabled = keep == 3 && full.reach.enabled;
+        if !(keep == 0 && full.track.enabled
+            || keep == 1 && full.occlusion.enabled
+            || keep == 2 && full.collision.enabled
+            || keep == 3 && full.reach.enabled)
+        {
+            continue;
+        }
+        let o = sightline_planner::Optimizer::new(one)?;
+        let objective = o.objective(&pose, target, sdf, reach)?;
+        let (t, g) = objective.evaluate(&[0.0; 6]);
+        println!(
+            "  {name}: U {:.3} grad {:?}",
+            t.total,
+            g.map(|v| (v * 100.0).round() / 100.0)
+        );
+    }
     Ok(())
 }
 

@@ -32,6 +32,9 @@ pub struct StepDiagnostics {
     pub step_fraction: Option<f64>,
     /// IK solves in the step.
     pub ik_attempts: u32,
+    /// The IK met no goal and the arm was sent to the closest configuration it reached.
+    #[serde(default)]
+    pub closest_commanded: bool,
     /// The planner's target gate turned the step's sighting away (it did not fit the
     /// predicted target position, or its reprojection error was too large).
     #[serde(default)]

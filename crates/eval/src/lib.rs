@@ -25,9 +25,9 @@ pub use planner::{
     CommandMode, PlannerController, PlannerFactory, ReachProvider, load_reach_map, reach_provider,
 };
 pub use report::{
-    DetectionBreakdown, FoundByBin, MethodSettings, Row, RowDetection, RowDiagnostics, RowNumbers,
-    Summary, format_detection, format_diagnostics, format_stages, format_tables, paper_numbers,
-    quantile, summarize,
+    DetectionBreakdown, FoundByBin, MethodSettings, MissShares, Row, RowDetection, RowDiagnostics,
+    RowNumbers, Summary, TestLine, format_detection, format_diagnostics, format_stages,
+    format_tables, paper_numbers, quantile, summarize,
 };
 pub use run::{EvalError, EvalPlan, EvalRun, RunOptions, TestResult, run_plan, run_test};
 

@@ -228,6 +228,7 @@ impl Controller for PlannerController {
             full_step_ik_failed: matches!(output.ik_full_step, StepIkOutcome::Ran(o) if !o.is_ok()),
             step_fraction: output.step_fraction,
             ik_attempts: output.ik_attempts as u32,
+            closest_commanded: output.closest_commanded,
             target_rejected: output.target_rejected.is_some(),
         };
         self.last = Some(output);

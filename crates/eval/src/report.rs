@@ -125,9 +125,33 @@ pub struct RowDiagnostics {
     pub full_step_ik_failure_rate: f64,
     /// Steps that commanded a fraction of Δ below 1.
     pub backed_off_rate: f64,
+    /// Steps whose IK met no goal and that sent the arm to the closest configuration the
+    /// IK reached (counted as IK failures).
+    #[serde(default)]
+    pub closest_rate: f64,
     /// Steps whose sighting the planner's target gate turned away.
     #[serde(default)]
     pub target_rejected_rate: f64,
+    /// Why the target was missed, as shares of the elapsed steps (the tracking rate is one
+    /// less their sum, with the lost frames and the image detector's own misses).
+    #[serde(default)]
+    pub misses: MissShares,
+}
+
+/// The steps the wrist camera missed the target, by cause (shares of the elapsed steps,
+/// averaged over tests like the tracking rate).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct MissShares {
+    /// Every readable face hidden behind an obstacle, the arm or the pedestal.
+    pub occluded: f64,
+    /// Outside the image (or behind the camera).
+    pub out_of_view: f64,
+    /// No face within the detection's angle.
+    pub not_facing: f64,
+    /// Nearer or farther than the camera's range.
+    pub out_of_range: f64,
+    /// Lost frames, and the image detector's misses and refusals.
+    pub other: f64,
 }
 
 /// How the run's method was set, for the record (`--json` and the printed header).
@@ -144,6 +168,9 @@ pub struct MethodSettings {
     /// What F_occl's d_Λ is inside an obstacle (`lateral`, `field`); `None` when unset.
     #[serde(default)]
     pub occlusion_penetration: Option<String>,
+    /// When no fraction of Δ is met, the arm goes to the IK's closest configuration.
+    #[serde(default)]
+    pub closest: bool,
 }
 
 impl MethodSettings {
@@ -158,6 +185,11 @@ impl MethodSettings {
                     .join(", ")
             ),
             None => "back-off off (the paper's hold)".to_owned(),
+        };
+        let backoff = match (&self.backoff_fractions, self.closest) {
+            (Some(_), true) => format!("{backoff}, then the IK's closest configuration"),
+            (Some(_), false) => format!("{backoff}, then hold"),
+            (None, _) => backoff,
         };
         let reach = match self.reach_mode.as_deref() {
             Some("pose") => "F_reach reads V(p, R)",
@@ -222,6 +254,18 @@ pub struct Summary {
     pub detection: DetectionMode,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detection_breakdown: Option<DetectionBreakdown>,
+    /// Every test's metrics, in plan order (what the rows average).
+    #[serde(default)]
+    pub tests: Vec<TestLine>,
+}
+
+/// One test's four metrics, for per-seed analysis of a row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestLine {
+    pub case: String,
+    pub configuration: UConfiguration,
+    pub seed: u64,
+    pub metrics: sightline_sim::TestMetrics,
 }
 
 /// The `q` quantile of ascending `sorted` values, at the rounded linear index (0 when
@@ -277,11 +321,40 @@ pub fn row_diagnostics(tests: &[&TestResult]) -> RowDiagnostics {
             .map(|t| share(t, &|d| d.step_fraction.is_some_and(|f| f < 1.0)))
             .sum::<f64>()
             / n,
+        closest_rate: tests
+            .iter()
+            .map(|t| share(t, &|d| d.closest_commanded))
+            .sum::<f64>()
+            / n,
         target_rejected_rate: tests
             .iter()
             .map(|t| share(t, &|d| d.target_rejected))
             .sum::<f64>()
             / n,
+        misses: miss_shares(tests),
+    }
+}
+
+/// The row's misses by cause.
+fn miss_shares(tests: &[&TestResult]) -> MissShares {
+    use sightline_sim::detect::Miss;
+    let n = tests.len().max(1) as f64;
+    let share = |f: &dyn Fn(Miss) -> bool| {
+        tests
+            .iter()
+            .map(|t| {
+                let steps = t.records.len().max(1) as f64;
+                t.records.iter().filter(|r| r.miss.is_some_and(f)).count() as f64 / steps
+            })
+            .sum::<f64>()
+            / n
+    };
+    MissShares {
+        occluded: share(&|m| m == Miss::Occluded),
+        out_of_view: share(&|m| m == Miss::OutOfView),
+        not_facing: share(&|m| m == Miss::NotFacing),
+        out_of_range: share(&|m| m == Miss::OutOfRange),
+        other: share(&|m| matches!(m, Miss::NoFrame | Miss::NotDetected | Miss::BadInput)),
     }
 }
 
@@ -463,6 +536,16 @@ pub fn summarize(run: &EvalRun, controller: &str, resolution: [u32; 2], seeds: &
             DetectionMode::Geometric
         },
         detection_breakdown,
+        tests: run
+            .tests
+            .iter()
+            .map(|t| TestLine {
+                case: t.spec.case.name(),
+                configuration: t.spec.configuration,
+                seed: t.spec.seed,
+                metrics: t.metrics.clone(),
+            })
+            .collect(),
     }
 }
 
@@ -543,7 +626,8 @@ pub fn format_tables(summary: &Summary) -> String {
 }
 
 /// The back-off's figures per row: the IK failure rate on the full step, and the share of
-/// steps that commanded a fraction of it. Empty when no row ran an IK.
+/// steps that commanded a fraction of it; and why the target was missed. Empty when no row
+/// ran an IK.
 pub fn format_diagnostics(summary: &Summary) -> String {
     let mut out = String::new();
     if summary
@@ -555,23 +639,40 @@ pub fn format_diagnostics(summary: &Summary) -> String {
     }
     let _ = writeln!(
         out,
-        "Back-off per row (IK failure rate on the optimiser's full step; share of steps backed off)"
+        "Back-off and misses per row (IK failure rate on the optimiser's full step; share of steps backed off; IK failure; share of failed steps sent to the IK's closest configuration; the target missed, by cause, as shares of the elapsed steps)"
     );
     let _ = writeln!(
         out,
-        "{:<8}| {:<35}| {:>14} | {:>14} | {:>12} | {:>14}",
-        "case", "U", "full-step IK", "backed off", "IK failure", "gate rejected"
+        "{:<8}| {:<35}| {:>14} | {:>14} | {:>12} | {:>12} | {:>14} | misses: {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "case",
+        "U",
+        "full-step IK",
+        "backed off",
+        "IK failure",
+        "closest",
+        "gate rejected",
+        "occluded",
+        "out view",
+        "facing",
+        "range",
+        "other"
     );
     for r in &summary.rows {
         let _ = writeln!(
             out,
-            "{:<8}| {:<35}| {:>14.2} | {:>14.2} | {:>12.2} | {:>14.3}",
+            "{:<8}| {:<35}| {:>14.2} | {:>14.2} | {:>12.3} | {:>12.3} | {:>14.3} |         {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
             r.case,
             r.label,
             r.diagnostics.full_step_ik_failure_rate,
             r.diagnostics.backed_off_rate,
             r.ours.ik_failure_rate,
-            r.diagnostics.target_rejected_rate
+            r.diagnostics.closest_rate,
+            r.diagnostics.target_rejected_rate,
+            r.diagnostics.misses.occluded,
+            r.diagnostics.misses.out_of_view,
+            r.diagnostics.misses.not_facing,
+            r.diagnostics.misses.out_of_range,
+            r.diagnostics.misses.other
         );
     }
     out.push('\n');

@@ -15,8 +15,8 @@ use crate::pose::{PoseGradient, apply_delta, gradient_in_delta};
 use crate::reach::ReachabilityScore;
 use crate::terms::{self, TermValues};
 
-/// One evaluation of U at Δ: every term, and ∂U/∂Δ.
-type Evaluate<'e> = dyn Fn(&[f64; 6]) -> (TermValues, [f64; 6]) + 'e;
+/// One evaluation of (scaled) U at Δ, and its gradient ∂U/∂Δ.
+type Evaluate<'e> = dyn Fn(&[f64; 6]) -> (f64, [f64; 6]) + 'e;
 
 /// The last point PANOC asked about: Δ, U(Δ), ∂U/∂Δ.
 type Memo = RefCell<Option<([f64; 6], f64, [f64; 6])>>;
@@ -229,23 +229,47 @@ impl Optimizer {
         reach: Option<&dyn ReachabilityScore>,
     ) -> Result<OptimizerOutput, OptimizerError> {
         let objective = self.objective(current_world_from_camera, target_in_world, field, reach)?;
-        let (terms_at_start, _) = objective.evaluate(&[0.0; 6]);
+        let (terms_at_start, gradient_at_start) = objective.evaluate(&[0.0; 6]);
+        // The solvers see U scaled so that its value and its first-order change across the
+        // box are at most about 1. Scaling changes no minimiser, but Table III's cubic terms
+        // reach 10^3 with gradients of 10^5 (F_reach below V = 0.45), and there SLSQP's
+        // first quadratic subproblem comes back uphill ("positive directional derivative
+        // in the line search"), which it reports as converged at Δ = 0: the optimiser
+        // stood still exactly where U was largest.
+        let spread = (0..6).fold(terms_at_start.total.abs(), |spread: f64, k| {
+            spread.max(gradient_at_start[k].abs() * (self.config.upper[k] - self.config.lower[k]))
+        });
+        let scale = if spread.is_finite() && spread > 1.0 {
+            1.0 / spread
+        } else {
+            1.0
+        };
         let evaluations = Cell::new(0usize);
         let counted = |delta: &[f64; 6]| {
             evaluations.set(evaluations.get() + 1);
-            objective.evaluate(delta)
+            let (values, gradient) = objective.evaluate(delta);
+            (values.total * scale, gradient.map(|g| g * scale))
         };
-        let (raw, iterations, status) = match kind {
+        let (mut raw, mut iterations, mut status) = match kind {
             SolverKind::Slsqp => self.run_slsqp(&counted),
             SolverKind::Panoc => self.run_panoc(&counted),
         };
-
-        let mut delta = [0.0; 6];
-        for k in 0..6 {
-            delta[k] = raw[k].clamp(self.config.lower[k], self.config.upper[k]);
+        // Still no lower than at Δ = 0 while the projected gradient says U falls inside
+        // the box: SLSQP gave up; PANOC (projected gradient steps with L-BFGS) takes over.
+        if kind == SolverKind::Slsqp && self.descent_possible(&gradient_at_start) {
+            let reached = objective.evaluate(&clamped(&raw, &self.config)).0.total;
+            if reached >= terms_at_start.total || !reached.is_finite() {
+                let (panoc, panoc_iterations, panoc_status) = self.run_panoc(&counted);
+                iterations += panoc_iterations;
+                if objective.evaluate(&clamped(&panoc, &self.config)).0.total < reached {
+                    raw = panoc;
+                    status = panoc_status;
+                }
+            }
         }
+
+        let mut delta = clamped(&raw, &self.config);
         let (mut terms, _) = objective.evaluate(&delta);
-        let mut status = status;
         let finite = delta.iter().all(|v| v.is_finite()) && terms.total.is_finite();
         if !finite || terms.total > terms_at_start.total {
             delta = [0.0; 6];
@@ -264,6 +288,17 @@ impl Optimizer {
         })
     }
 
+    /// Whether a projected steepest-descent step from Δ = 0 stays inside the box and moves:
+    /// some component of −∇U points into the box.
+    fn descent_possible(&self, gradient: &[f64; 6]) -> bool {
+        (0..6).any(|k| {
+            let g = gradient[k];
+            g.is_finite()
+                && ((g < -1e-9 && self.config.upper[k] > 0.0)
+                    || (g > 1e-9 && self.config.lower[k] < 0.0))
+        })
+    }
+
     fn run_slsqp(&self, evaluate: &Evaluate<'_>) -> ([f64; 6], usize, SolveStatus) {
         let s = &self.config.solver;
         let bounds: Vec<(f64, f64)> = (0..6)
@@ -272,11 +307,11 @@ impl Optimizer {
         let calls = Cell::new(0usize);
         let objective = |x: &[f64], gradient: Option<&mut [f64]>, _: &mut ()| -> f64 {
             calls.set(calls.get() + 1);
-            let (values, g) = evaluate(&to_array(x));
+            let (value, g) = evaluate(&to_array(x));
             if let Some(out) = gradient {
                 out.copy_from_slice(&g);
             }
-            values.total
+            value
         };
         let no_constraints: [&dyn slsqp::Func<()>; 0] = [];
         let tolerances = slsqp::StopTols {
@@ -320,9 +355,9 @@ impl Optimizer {
             {
                 return (value, gradient);
             }
-            let (values, gradient) = evaluate(&x);
-            *memo.borrow_mut() = Some((x, values.total, gradient));
-            (values.total, gradient)
+            let (value, gradient) = evaluate(&x);
+            *memo.borrow_mut() = Some((x, value, gradient));
+            (value, gradient)
         };
         let cost = |u: &[f64], c: &mut f64| -> Result<(), SolverError> {
             *c = both(u).0;
@@ -354,6 +389,15 @@ impl Optimizer {
             Err(_) => ([0.0; 6], 0, SolveStatus::SolverStopped),
         }
     }
+}
+
+/// Δ clamped into the box [l, u].
+fn clamped(raw: &[f64; 6], config: &OptimizerConfig) -> [f64; 6] {
+    let mut delta = [0.0; 6];
+    for k in 0..6 {
+        delta[k] = raw[k].clamp(config.lower[k], config.upper[k]);
+    }
+    delta
 }
 
 fn to_array(x: &[f64]) -> [f64; 6] {
@@ -444,6 +488,43 @@ mod tests {
                 assert!(out.delta[k] >= config.lower[k] && out.delta[k] <= config.upper[k]);
             }
         }
+    }
+
+    /// V rising along +x, 0.42 at the origin: F_reach is about 2 560 there, with a
+    /// gradient of 10^5 per metre.
+    struct Slope;
+    impl ReachabilityScore for Slope {
+        fn score(&self, world_from_camera: &Isometry3<f64>) -> f64 {
+            (0.42 + world_from_camera.translation.vector.x).clamp(0.0, 1.0)
+        }
+    }
+
+    /// Where F_reach is in the thousands the optimiser still moves down its slope, as far
+    /// as the box allows (SLSQP on the unscaled U stopped at Δ = 0 here and called it
+    /// converged).
+    #[test]
+    fn a_steep_reach_penalty_is_descended_not_mistaken_for_a_minimum() {
+        let config = OptimizerConfig::for_configuration(UConfiguration::All);
+        let optimizer = Optimizer::new(config.clone()).unwrap();
+        let current = pose([0.0, 0.0, 0.0], Vector3::new(0.0, 1.0, 0.0));
+        let target = Point3::new(0.0, 1.0, 0.0);
+        let out = optimizer
+            .solve(&current, &target, &NoObstacles::default(), Some(&Slope))
+            .unwrap();
+        assert!(out.terms_at_start.reach > 1000.0, "{}", out.terms_at_start);
+        assert!(
+            out.terms.total < 0.5 * out.terms_at_start.total,
+            "U {} -> {} ({:?})",
+            out.terms_at_start.total,
+            out.terms.total,
+            out.status
+        );
+        assert!(
+            (out.delta[0] - config.upper[0]).abs() < 1e-6,
+            "Δx {} is not at the box's edge {}",
+            out.delta[0],
+            config.upper[0]
+        );
     }
 
     #[test]

@@ -82,6 +82,15 @@ pub struct BackoffConfig {
     /// The fractions of Δ tried after the full step fails, each in (0, 1), decreasing.
     /// Default [0.5, 0.25].
     pub fractions: Vec<f64>,
+    /// When no fraction is met either, command the configuration the IK came closest with
+    /// (`IkOutput::best_q`: inside every position and velocity limit, clear of collision
+    /// by the IK's own checks), provided it lowers U below its value at Δ = 0. The step
+    /// still counts as an IK failure. Without it the arm holds, and a goal the IK cannot
+    /// meet (a joint at its velocity bound near the straight elbow, say) is asked for
+    /// again, unchanged, every step: the arm stays where it is for the rest of the run.
+    /// With it, the arm moves as far as its limits allow and the next step plans from
+    /// there. Default true.
+    pub closest: bool,
 }
 
 impl Default for BackoffConfig {
@@ -89,6 +98,7 @@ impl Default for BackoffConfig {
         Self {
             enabled: true,
             fractions: vec![0.5, 0.25],
+            closest: true,
         }
     }
 }
@@ -307,6 +317,9 @@ pub struct StepOutput {
     pub ik_full_step: StepIkOutcome,
     /// IK solves this step (1 + back-off attempts).
     pub ik_attempts: usize,
+    /// The IK met no goal and the command is the closest configuration it reached
+    /// ([`BackoffConfig::closest`]); `ik` says why the goal was not met.
+    pub closest_commanded: bool,
     /// Whether a camera saw the target this step (and the target gate accepted it).
     pub target_seen: bool,
     /// The target gate turned this step's sighting away, and why.
@@ -661,6 +674,7 @@ impl Planner {
             step_fraction: None,
             ik_full_step: StepIkOutcome::NotRun,
             ik_attempts: 0,
+            closest_commanded: false,
             target_seen,
             target_rejected,
             target_in_world,
@@ -699,11 +713,14 @@ impl Planner {
         output.ik_full_step = StepIkOutcome::Ran(ik.outcome);
         output.ik_attempts = 1;
         let mut fraction = 1.0;
+        // The configurations each failed attempt came closest with, for the last resort.
+        let mut closest: Vec<Vec<f64>> = Vec::new();
         if !ik.outcome.is_ok() && self.config.backoff.enabled {
             let objective =
                 self.optimizer
                     .objective(&world_from_camera, &target, &self.sdf, reach)?;
             let u_start = solution.terms_at_start.total;
+            closest.push(ik.best_q.clone());
             for &f in &self.config.backoff.fractions {
                 let scaled = solution.delta.map(|d| d * f);
                 let (terms, _) = objective.evaluate(&scaled);
@@ -719,6 +736,42 @@ impl Planner {
                 ik = attempt;
                 if ik.outcome.is_ok() {
                     break;
+                }
+                closest.push(ik.best_q.clone());
+            }
+            if !ik.outcome.is_ok() && self.config.backoff.closest {
+                // The lowest U among the closest configurations, if below U at Δ = 0.
+                let mut best: Option<(f64, Vec<f64>, TermValues)> = None;
+                for candidate in closest {
+                    if candidate.iter().zip(q).all(|(a, b)| (a - b).abs() < 1e-9) {
+                        continue;
+                    }
+                    self.model
+                        .fk_all_in_world(&candidate, &mut self.fk_scratch)?;
+                    let pose = self.fk_scratch[self.model.tip_index()];
+                    let (terms, _) = objective.evaluate_pose(&pose);
+                    if terms.total.is_finite()
+                        && terms.total < u_start
+                        && best.as_ref().is_none_or(|(u, _, _)| terms.total < *u)
+                    {
+                        best = Some((terms.total, candidate, terms));
+                    }
+                }
+                if let Some((_, positions, terms)) = best {
+                    output.closest_commanded = true;
+                    output.terms = Some(terms);
+                    self.model
+                        .fk_all_in_world(&positions, &mut self.fk_scratch)?;
+                    output.world_from_camera_goal = Some(self.fk_scratch[self.model.tip_index()]);
+                    let velocities = positions
+                        .iter()
+                        .zip(q)
+                        .map(|(next, now)| (next - now) / self.config.step_s)
+                        .collect();
+                    output.command = Command::Move {
+                        positions,
+                        velocities,
+                    };
                 }
             }
         }

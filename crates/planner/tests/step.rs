@@ -1,6 +1,6 @@
 //! The control step on hand-built inputs: it tracks a seen target, holds without one,
-//! never fuses a frame it cannot place, survives a corrupt payload, and keeps the arm's own
-//! points out of the map.
+//! never fuses a frame it cannot place, survives a corrupt payload, keeps the arm's own
+//! points out of the map, and moves as far as it can towards a goal the IK cannot meet.
 
 #![allow(clippy::unwrap_used)]
 
@@ -364,4 +364,71 @@ fn a_sighting_off_the_predicted_target_is_rejected_and_the_held_target_kept() {
         let tracked = out.target_in_world.unwrap();
         assert!((tracked - target).norm() < 1e-6, "step {step}: {tracked}");
     }
+}
+
+/// A step whose goal no joint speed allows: with `backoff.closest` the arm moves as far as
+/// its limits allow towards it (still an IK failure), without it the arm holds.
+#[test]
+fn an_unmet_goal_sends_the_arm_to_the_closest_configuration_or_holds() {
+    let run = |closest: bool| {
+        let mut config = PlannerConfig {
+            optimizer: OptimizerConfig::for_configuration(UConfiguration::TrackOccl),
+            ..PlannerConfig::default()
+        };
+        // A tenth of each joint's speed: no goal of the box's size is met in one step.
+        config.ik.velocity_scale = 0.1;
+        config.backoff.closest = closest;
+        let mut planner = Planner::new(model(), config, None).unwrap();
+        // The target well off the optical axis: Δ turns the camera as far as the box allows.
+        let target = target_point();
+        let mount = wrist();
+        let sighting = TargetSighting {
+            stamp_ns: 0,
+            camera_from_target: camera_from_target(&planner, &target, &Q0),
+            mount: &mount,
+            reprojection_error_px: None,
+        };
+        let out = planner
+            .step(&StepInput {
+                stamp_ns: 0,
+                joint_positions: &Q0,
+                frames: &[],
+                target: Some(sighting),
+            })
+            .unwrap();
+        (planner, out)
+    };
+    let (planner, out) = run(true);
+    assert!(!out.ik.is_ok(), "the IK met a goal: {:?}", out.ik);
+    assert!(out.closest_commanded);
+    assert_eq!(out.step_fraction, None);
+    let Command::Move { positions, .. } = &out.command else {
+        panic!("expected a move, got {:?}", out.command);
+    };
+    let limits = planner.model().joint_limits();
+    for (i, p) in positions.iter().enumerate() {
+        assert!(
+            (p - Q0[i]).abs() <= 0.1 * limits[i].velocity * 0.05 + 1e-9,
+            "joint {i} moved {} rad, past its scaled bound",
+            (p - Q0[i]).abs()
+        );
+    }
+    // The configuration commanded lowers U: θ drops.
+    let before = {
+        let world_from_camera = world_from_camera(&planner, &Q0);
+        let to_target =
+            (target_point() - Point3::from(world_from_camera.translation.vector)).normalize();
+        (world_from_camera.rotation * Vector3::z()).angle(&to_target)
+    };
+    let after = out.terms.unwrap().view_angle_rad;
+    assert!(after < before, "θ {after} did not drop below {before}");
+
+    let (_, out) = run(false);
+    assert!(!out.ik.is_ok());
+    assert!(!out.closest_commanded);
+    assert_eq!(out.command, Command::Hold);
+}
+
+fn target_point() -> Point3<f64> {
+    Point3::new(-0.6, 2.0, 1.8)
 }
