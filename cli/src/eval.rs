@@ -91,6 +91,10 @@ pub struct Args {
     /// arm to the closest configuration the IK reached (when that lowers U).
     #[arg(long)]
     no_closest: bool,
+    /// The pose optimiser reads the distance field predicted this many seconds ahead from
+    /// its change over the last 0.2 s (0: the current field, the paper's).
+    #[arg(long, default_value_t = 0.0)]
+    prediction_horizon: f64,
     /// What d_Λ is where an obstacle cuts the view cone: `lateral` (the sideways
     /// translation that clears the cone) or `field` (the distance field's own value inside
     /// the mapped shell).
@@ -247,6 +251,8 @@ fn planner_factory(
         factory.config.backoff.closest = false;
     }
     settings.closest = factory.config.backoff.enabled && factory.config.backoff.closest;
+    factory.config.prediction_horizon_s = args.prediction_horizon;
+    settings.prediction_horizon_s = args.prediction_horizon;
     settings.backoff_fractions = factory
         .config
         .backoff

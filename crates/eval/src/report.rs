@@ -171,6 +171,9 @@ pub struct MethodSettings {
     /// When no fraction of Δ is met, the arm goes to the IK's closest configuration.
     #[serde(default)]
     pub closest: bool,
+    /// How far ahead the optimiser's distance field is predicted, seconds (0: now).
+    #[serde(default)]
+    pub prediction_horizon_s: f64,
 }
 
 impl MethodSettings {
@@ -197,8 +200,9 @@ impl MethodSettings {
             None => "no reachability map",
         };
         format!(
-            "{backoff}; {reach}; occlusion penetration: {}; commands: {}; start joints [{}]",
+            "{backoff}; {reach}; occlusion penetration: {}; field predicted {} s ahead; commands: {}; start joints [{}]",
             self.occlusion_penetration.as_deref().unwrap_or("-"),
+            self.prediction_horizon_s,
             self.command_mode.as_deref().unwrap_or("-"),
             self.initial_joints_rad
                 .iter()

@@ -89,6 +89,7 @@ pub const MAX_CELLS: usize = 1 << 25;
 
 /// The signed distance field. Build with [`SignedDistanceField::new`], refresh each step
 /// with [`SignedDistanceField::update`], query through [`DistanceField`].
+#[derive(Clone)]
 pub struct SignedDistanceField {
     config: SdfConfig,
     resolution_m: f64,

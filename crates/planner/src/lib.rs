@@ -9,6 +9,8 @@
 //! - [`terms`]: the four terms, each with its measure and analytic gradient.
 //! - [`pose`]: how Δx_ee composes with the current camera pose.
 //! - [`reach`]: the [`ReachabilityScore`] trait F_reach reads.
+//! - [`predict`]: a distance field predicted ahead from its own change (F_occl may read it;
+//!   off by default).
 //! - [`optimizer`]: [`Optimizer::solve`], SLSQP or PANOC.
 //! - [`target`]: the target gate, which turns away sightings that do not fit the predicted
 //!   target position.
@@ -16,6 +18,7 @@
 pub mod config;
 pub mod optimizer;
 pub mod pose;
+pub mod predict;
 pub mod reach;
 pub mod rescale;
 pub mod step;

@@ -27,10 +27,18 @@ pub struct Objective<'a> {
     current_world_from_camera: Isometry3<f64>,
     target_in_world: Point3<f64>,
     field: &'a dyn DistanceField,
+    /// The field F_occl reads (`field` unless [`Objective::with_occlusion_field`] says).
+    occlusion_field: &'a dyn DistanceField,
     reach: Option<&'a dyn ReachabilityScore>,
 }
 
 impl<'a> Objective<'a> {
+    /// F_occl reads `field` instead of the objective's field (e.g. a predicted one).
+    pub fn with_occlusion_field(mut self, field: &'a dyn DistanceField) -> Self {
+        self.occlusion_field = field;
+        self
+    }
+
     /// The objective; fails on non-finite inputs, or when F_reach is on without a score.
     pub fn new(
         config: &'a OptimizerConfig,
@@ -67,6 +75,7 @@ impl<'a> Objective<'a> {
             current_world_from_camera: *current_world_from_camera,
             target_in_world: *target_in_world,
             field,
+            occlusion_field: field,
             reach,
         })
     }
@@ -111,7 +120,7 @@ impl<'a> Objective<'a> {
                 &c.occlusion,
                 world_from_camera,
                 &self.target_in_world,
-                self.field,
+                self.occlusion_field,
             );
             values.occlusion = e.value;
             values.occlusion_distance_m = Some(e.measure);
@@ -229,6 +238,13 @@ impl Optimizer {
         reach: Option<&dyn ReachabilityScore>,
     ) -> Result<OptimizerOutput, OptimizerError> {
         let objective = self.objective(current_world_from_camera, target_in_world, field, reach)?;
+        Ok(self.solve_objective(kind, &objective))
+    }
+
+    /// Solves eq. 2 from Δ = 0 for an objective made by [`Optimizer::objective`] (with,
+    /// say, its own field for F_occl).
+    pub fn solve_objective(&self, kind: SolverKind, objective: &Objective<'_>) -> OptimizerOutput {
+        let current_world_from_camera = &objective.current_world_from_camera;
         let (terms_at_start, gradient_at_start) = objective.evaluate(&[0.0; 6]);
         // The solvers see U scaled so that its value and its first-order change across the
         // box are at most about 1. Scaling changes no minimiser, but Table III's cubic terms
@@ -276,7 +292,7 @@ impl Optimizer {
             terms = terms_at_start;
             status = SolveStatus::NoImprovement;
         }
-        Ok(OptimizerOutput {
+        OptimizerOutput {
             delta,
             world_from_camera_goal: apply_delta(current_world_from_camera, &delta),
             terms,
@@ -285,7 +301,7 @@ impl Optimizer {
             evaluations: evaluations.get(),
             status,
             solver: kind,
-        })
+        }
     }
 
     /// Whether a projected steepest-descent step from Δ = 0 stays inside the box and moves:

@@ -60,6 +60,13 @@ pub struct PlannerConfig {
     /// Which sightings are used: those that fit the predicted target position
     /// ([`crate::target`]). Default on; `target_gate.enabled = false` uses every one.
     pub target_gate: crate::target::TargetGateConfig,
+    /// F_occl reads the distance field predicted this far ahead from its change over
+    /// `prediction_baseline_s` ([`crate::predict`]), seconds; F_col and the IK read the
+    /// current one. Default 0: the current field everywhere (the paper).
+    pub prediction_horizon_s: f64,
+    /// How far apart the two fields are whose difference gives the obstacles' motion,
+    /// seconds. Default 0.2.
+    pub prediction_baseline_s: f64,
 }
 
 /// The back-off: when the IK finds no configuration for the optimiser's goal
@@ -145,6 +152,8 @@ impl Default for PlannerConfig {
             ik: StepIkConfig::default(),
             backoff: BackoffConfig::default(),
             target_gate: crate::target::TargetGateConfig::default(),
+            prediction_horizon_s: 0.0,
+            prediction_baseline_s: 0.2,
         }
     }
 }
@@ -366,6 +375,8 @@ pub struct Planner {
     /// The newest target sighting: its stamp and position in the world.
     last_target: Option<(i64, Point3<f64>)>,
     target_gate: crate::target::TargetGate,
+    /// Distance fields of earlier steps, oldest first, for the prediction.
+    sdf_history: std::collections::VecDeque<(i64, SignedDistanceField)>,
     step: u64,
 }
 
@@ -419,6 +430,16 @@ impl Planner {
         if let Some(hold) = config.target_hold_s {
             positive("target_hold_s", hold)?;
         }
+        if !(config.prediction_horizon_s.is_finite() && config.prediction_horizon_s >= 0.0) {
+            return Err(PlannerError::InvalidConfig {
+                field: "prediction_horizon_s",
+                reason: format!(
+                    "{} is not a non-negative number",
+                    config.prediction_horizon_s
+                ),
+            });
+        }
+        positive("prediction_baseline_s", config.prediction_baseline_s)?;
         config.backoff.validate()?;
         if config.optimizer.reach.enabled && reach.is_none() {
             return Err(OptimizerError::MissingReachability.into());
@@ -435,6 +456,7 @@ impl Planner {
             mount_links: HashMap::new(),
             last_target: None,
             target_gate: crate::target::TargetGate::new(config.target_gate.clone())?,
+            sdf_history: std::collections::VecDeque::new(),
             step: 0,
             config,
             model,
@@ -476,6 +498,7 @@ impl Planner {
         self.history = JointHistory::new(self.config.joint_history_len);
         self.last_target = None;
         self.target_gate.reset();
+        self.sdf_history.clear();
         self.step = 0;
         Ok(())
     }
@@ -693,9 +716,37 @@ impl Planner {
         self.model.fk_all_in_world(q, &mut self.fk_scratch)?;
         let world_from_camera = self.fk_scratch[self.model.tip_index()];
         let reach = self.reach.as_deref().map(|r| r as &dyn ReachabilityScore);
+        // The field the optimiser reads: now, or predicted from the field a baseline ago.
+        let horizon_s = self.config.prediction_horizon_s;
+        let baseline_ns = (self.config.prediction_baseline_s * 1e9) as i64;
+        if horizon_s > 0.0 {
+            while self.sdf_history.len() > 1
+                && input.stamp_ns - self.sdf_history[1].0 >= baseline_ns
+            {
+                self.sdf_history.pop_front();
+            }
+        }
+        let before = self
+            .sdf_history
+            .front()
+            .filter(|(stamp, _)| horizon_s > 0.0 && input.stamp_ns - stamp >= baseline_ns / 2);
+        let predicted = before.map(|(stamp, before)| crate::predict::PredictedField {
+            now: &self.sdf,
+            before,
+            gain: horizon_s / ((input.stamp_ns - stamp) as f64 * 1e-9),
+        });
+        // F_occl reads the predicted field; F_col the current one, as the IK does.
+        let occlusion_field: &dyn sightline_robot::DistanceField = match &predicted {
+            Some(p) => p,
+            None => &self.sdf,
+        };
+        let objective = self
+            .optimizer
+            .objective(&world_from_camera, &target, &self.sdf, reach)?
+            .with_occlusion_field(occlusion_field);
         let solution = self
             .optimizer
-            .solve(&world_from_camera, &target, &self.sdf, reach)?;
+            .solve_objective(self.optimizer.config().solver.kind, &objective);
         output.timings.optimize_us = micros(t);
         output.terms = Some(solution.terms);
         output.world_from_camera_goal = Some(solution.world_from_camera_goal);
@@ -716,9 +767,6 @@ impl Planner {
         // The configurations each failed attempt came closest with, for the last resort.
         let mut closest: Vec<Vec<f64>> = Vec::new();
         if !ik.outcome.is_ok() && self.config.backoff.enabled {
-            let objective =
-                self.optimizer
-                    .objective(&world_from_camera, &target, &self.sdf, reach)?;
             let u_start = solution.terms_at_start.total;
             closest.push(ik.best_q.clone());
             for &f in &self.config.backoff.fractions {
@@ -788,6 +836,10 @@ impl Planner {
                 positions: ik.q,
                 velocities,
             };
+        }
+        if horizon_s > 0.0 {
+            self.sdf_history
+                .push_back((input.stamp_ns, self.sdf.clone()));
         }
         output.timings.total_us = micros(started);
         Ok(output)

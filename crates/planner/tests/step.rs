@@ -432,3 +432,22 @@ fn an_unmet_goal_sends_the_arm_to_the_closest_configuration_or_holds() {
 fn target_point() -> Point3<f64> {
     Point3::new(-0.6, 2.0, 1.8)
 }
+
+/// The prediction's settings are checked: a negative horizon or a zero baseline is refused
+/// with the key's name.
+#[test]
+fn bad_prediction_settings_are_refused_by_name() {
+    for (horizon, baseline, key) in [
+        (-0.1, 0.2, "prediction_horizon_s"),
+        (f64::NAN, 0.2, "prediction_horizon_s"),
+        (0.4, 0.0, "prediction_baseline_s"),
+    ] {
+        let config = PlannerConfig {
+            prediction_horizon_s: horizon,
+            prediction_baseline_s: baseline,
+            ..PlannerConfig::default()
+        };
+        let error = Planner::new(model(), config, None).unwrap_err().to_string();
+        assert!(error.contains(key), "{error}");
+    }
+}
