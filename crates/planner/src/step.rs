@@ -838,6 +838,11 @@ impl Planner {
             };
         }
         if horizon_s > 0.0 {
+            // A few steps' fields at most (stamps that stall or run backwards must not
+            // grow it).
+            if self.sdf_history.len() >= 16 {
+                self.sdf_history.pop_front();
+            }
             self.sdf_history
                 .push_back((input.stamp_ns, self.sdf.clone()));
         }
