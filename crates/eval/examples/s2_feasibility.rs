@@ -3,7 +3,7 @@
 //! person has stopped, with an arm configuration that reaches it.
 //!
 //! ```text
-//! cargo run --release -p sightline-eval --example s2_feasibility -- [seeds=0-49] [step=0.05] \
+//! cargo run --release -p sightline-eval --example s2_feasibility -- [seeds=0-49|0,2,5] [step=0.05] \
 //!     [min_v=0.45]
 //! ```
 //!
@@ -83,9 +83,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .ok_or(format!("expected key=value, got {a}"))?;
         args.insert(k.to_owned(), v.to_owned());
     }
+    // Seeds: a range A-B or a list A,B,C.
     let seeds = args.get("seeds").map_or("0-49", String::as_str);
-    let (lo, hi) = seeds.split_once('-').unwrap_or((seeds, seeds));
-    let (lo, hi): (u64, u64) = (lo.parse()?, hi.parse()?);
+    let seeds: Vec<u64> = match seeds.split_once('-') {
+        Some((lo, hi)) => (lo.parse()?..=hi.parse()?).collect(),
+        None => seeds
+            .split(',')
+            .map(str::parse)
+            .collect::<Result<_, _>>()?,
+    };
     let grid: f64 = args.get("step").map_or(Ok(0.05), |s| s.parse())?;
     let min_v: f64 = args.get("min_v").map_or(Ok(0.0), |s| s.parse())?;
     let scenario = ScenarioFile::paper().with_resolution(320, 240)?;
@@ -116,8 +122,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         *model.world_from_base(),
         sightline_reach::ReachQueryConfig::default(),
     );
-    let rows: Vec<Result<(String, Option<f64>), String>> = (lo..=hi)
-        .into_par_iter()
+    let rows: Vec<Result<(String, Option<f64>), String>> = seeds
+        .par_iter()
+        .copied()
         .map(|seed| {
             let reach = provider();
             probe(&scenario, &sensor, &ik_config, (grid, min_v), seed, &*reach)
@@ -136,7 +143,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!(
             "feasible in {} of {} seeds; nearest viewpoint from the start: median {median:.2} m, max {:.2} m",
             distances.len(),
-            hi - lo + 1,
+            seeds.len(),
             distances[distances.len() - 1]
         );
     }
