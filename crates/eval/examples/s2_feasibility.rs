@@ -87,10 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seeds = args.get("seeds").map_or("0-49", String::as_str);
     let seeds: Vec<u64> = match seeds.split_once('-') {
         Some((lo, hi)) => (lo.parse()?..=hi.parse()?).collect(),
-        None => seeds
-            .split(',')
-            .map(str::parse)
-            .collect::<Result<_, _>>()?,
+        None => seeds.split(',').map(str::parse).collect::<Result<_, _>>()?,
     };
     let grid: f64 = args.get("step").map_or(Ok(0.05), |s| s.parse())?;
     let min_v: f64 = args.get("min_v").map_or(Ok(0.0), |s| s.parse())?;
