@@ -21,7 +21,7 @@
 //! This measures the scene, not the planner: it says how much of scenario 2 any local
 //! method limited to 5 cm per step can win back, and how soon.
 
-use std::collections::BTreeMap;
+mod common;
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
@@ -76,19 +76,8 @@ const TILTS: [(f64, f64); 5] = [
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args: BTreeMap<String, String> = BTreeMap::new();
-    for a in std::env::args().skip(1) {
-        let (k, v) = a
-            .split_once('=')
-            .ok_or(format!("expected key=value, got {a}"))?;
-        args.insert(k.to_owned(), v.to_owned());
-    }
-    // Seeds: a range A-B or a list A,B,C.
-    let seeds = args.get("seeds").map_or("0-49", String::as_str);
-    let seeds: Vec<u64> = match seeds.split_once('-') {
-        Some((lo, hi)) => (lo.parse()?..=hi.parse()?).collect(),
-        None => seeds.split(',').map(str::parse).collect::<Result<_, _>>()?,
-    };
+    let args = common::args()?;
+    let seeds = common::seeds(args.get("seeds").map_or("0-49", String::as_str))?;
     let grid: f64 = args.get("step").map_or(Ok(0.05), |s| s.parse())?;
     let min_v: f64 = args.get("min_v").map_or(Ok(0.0), |s| s.parse())?;
     let scenario = ScenarioFile::paper().with_resolution(320, 240)?;
@@ -108,17 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = Simulation::new(&scenario, Case::Scenario2Stop, 0, SimOptions::default())?
         .model()
         .clone();
-    let map = sightline_eval::load_reach_map(
-        &model,
-        sightline_robot::iiwa14::URDF,
-        None,
-        sightline_reach::Progress::Hidden,
-    )?;
-    let provider = sightline_eval::reach_provider(
-        map,
-        *model.world_from_base(),
-        sightline_reach::ReachQueryConfig::default(),
-    );
+    let provider = common::shipped_reach_provider(&model)?;
     let rows: Vec<Result<(String, Option<f64>), String>> = seeds
         .par_iter()
         .copied()

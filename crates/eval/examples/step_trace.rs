@@ -17,14 +17,10 @@ use sightline_planner::config::UConfiguration;
 use sightline_planner::step::{Planner, PlannerConfig, StepIkOutcome};
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation};
 
+mod common;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args: BTreeMap<String, String> = BTreeMap::new();
-    for a in std::env::args().skip(1) {
-        let (k, v) = a
-            .split_once('=')
-            .ok_or(format!("expected key=value, got {a}"))?;
-        args.insert(k.to_owned(), v.to_owned());
-    }
+    let args = common::args()?;
     let get = |k: &str, d: &str| args.get(k).cloned().unwrap_or_else(|| d.to_owned());
     let case = Case::parse(&get("case", "s1-0"))?;
     let configuration: UConfiguration =
@@ -63,17 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // F_reach reads the cached reachability map of the shipped arm (built on first use).
     let mut reach_for_dump = None;
     let reach = if config.optimizer.reach.enabled {
-        let map = sightline_eval::load_reach_map(
-            sim.model(),
-            sightline_robot::iiwa14::URDF,
-            None,
-            sightline_reach::Progress::Hidden,
-        )?;
-        let provider = sightline_eval::reach_provider(
-            map,
-            *sim.model().world_from_base(),
-            sightline_reach::ReachQueryConfig::default(),
-        );
+        let provider = common::shipped_reach_provider(sim.model())?;
         reach_for_dump = Some(provider());
         Some(provider())
     } else {

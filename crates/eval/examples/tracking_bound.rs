@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release -p sightline-eval --example tracking_bound -- \
-//!     [cases=s1-0,s1-1,s1-2,s2-stop,s2-move] [seeds=0-49] [min_v=0.45] [grid=0.05]
+//!     [cases=s1-0,s1-1,s1-2,s2-stop,s2-move] [seeds=0-49|0,2,5] [min_v=0.45] [grid=0.05]
 //! ```
 //!
 //! The people and the target move as scripted, whatever the arm does, so the best a camera
@@ -31,6 +31,8 @@ use sightline_planner::ReachabilityScore;
 use sightline_robot::Capsule;
 use sightline_sim::render::look_at;
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation};
+
+mod common;
 
 /// The candidate camera cells of one scene: positions and, per cell, its neighbours.
 struct Grid {
@@ -167,49 +169,33 @@ fn bound(
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args: BTreeMap<String, String> = BTreeMap::new();
-    for a in std::env::args().skip(1) {
-        let (k, v) = a
-            .split_once('=')
-            .ok_or(format!("expected key=value, got {a}"))?;
-        args.insert(k.to_owned(), v.to_owned());
-    }
+    let args = common::args()?;
     let cases: Vec<Case> = args
         .get("cases")
         .map_or("s1-0,s1-1,s1-2,s2-stop,s2-move", String::as_str)
         .split(',')
         .map(Case::parse)
         .collect::<Result<_, _>>()?;
-    let seeds = args.get("seeds").map_or("0-49", String::as_str);
-    let (lo, hi) = seeds.split_once('-').unwrap_or((seeds, seeds));
-    let (lo, hi): (u64, u64) = (lo.parse()?, hi.parse()?);
+    let seeds_text = args.get("seeds").map_or("0-49", String::as_str);
+    let seeds = common::seeds(seeds_text)?;
     let min_v: f64 = args.get("min_v").map_or(Ok(0.45), |s| s.parse())?;
     let step: f64 = args.get("grid").map_or(Ok(0.05), |s| s.parse())?;
     let scenario = ScenarioFile::paper().with_resolution(320, 240)?;
     let model = Simulation::new(&scenario, Case::Scenario2Stop, 0, SimOptions::default())?
         .model()
         .clone();
-    let map = sightline_eval::load_reach_map(
-        &model,
-        sightline_robot::iiwa14::URDF,
-        None,
-        sightline_reach::Progress::Hidden,
-    )?;
-    let provider = sightline_eval::reach_provider(
-        map,
-        *model.world_from_base(),
-        sightline_reach::ReachQueryConfig::default(),
-    );
+    let provider = common::shipped_reach_provider(&model)?;
     println!(
-        "Tracking-rate bound: camera point, ±{step} m per axis per step, V(p) >= {min_v}, seeds {lo}-{hi}"
+        "Tracking-rate bound: camera point, ±{step} m per axis per step, V(p) >= {min_v}, seeds {seeds_text}"
     );
     println!(
         "{:<8} | {:>11} | {:>11} | {:>22}",
         "case", "bound", "still", "seeds with bound < 0.9"
     );
     for case in cases {
-        let rows: Vec<Result<(u32, u32, u32), String>> = (lo..=hi)
-            .into_par_iter()
+        let rows: Vec<Result<(u32, u32, u32), String>> = seeds
+            .par_iter()
+            .copied()
             .map(|seed| {
                 let reach = provider();
                 bound(&scenario, case, seed, step, min_v, &*reach)
