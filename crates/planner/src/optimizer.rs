@@ -266,26 +266,28 @@ impl Optimizer {
             let (values, gradient) = objective.evaluate(delta);
             (values.total * scale, gradient.map(|g| g * scale))
         };
-        let (mut raw, mut iterations, mut status) = match kind {
+        let (raw, mut iterations, mut status) = match kind {
             SolverKind::Slsqp => self.run_slsqp(&counted),
             SolverKind::Panoc => self.run_panoc(&counted),
         };
-        // Still no lower than at Δ = 0 while the projected gradient says U falls inside
-        // the box: SLSQP gave up; PANOC (projected gradient steps with L-BFGS) takes over.
-        if kind == SolverKind::Slsqp && self.descent_possible(&gradient_at_start) {
-            let reached = objective.evaluate(&clamped(&raw, &self.config)).0.total;
-            if reached >= terms_at_start.total || !reached.is_finite() {
-                let (panoc, panoc_iterations, panoc_status) = self.run_panoc(&counted);
-                iterations += panoc_iterations;
-                if objective.evaluate(&clamped(&panoc, &self.config)).0.total < reached {
-                    raw = panoc;
-                    status = panoc_status;
-                }
-            }
-        }
-
         let mut delta = clamped(&raw, &self.config);
         let (mut terms, _) = objective.evaluate(&delta);
+        // Still no lower than at Δ = 0 while the projected gradient says U falls inside
+        // the box: SLSQP gave up; PANOC (projected gradient steps with L-BFGS) takes over.
+        if kind == SolverKind::Slsqp
+            && (terms.total >= terms_at_start.total || !terms.total.is_finite())
+            && self.descent_possible(&gradient_at_start)
+        {
+            let (panoc, panoc_iterations, panoc_status) = self.run_panoc(&counted);
+            iterations += panoc_iterations;
+            let panoc_delta = clamped(&panoc, &self.config);
+            let (panoc_terms, _) = objective.evaluate(&panoc_delta);
+            if panoc_terms.total < terms.total {
+                delta = panoc_delta;
+                terms = panoc_terms;
+                status = panoc_status;
+            }
+        }
         let finite = delta.iter().all(|v| v.is_finite()) && terms.total.is_finite();
         if !finite || terms.total > terms_at_start.total {
             delta = [0.0; 6];

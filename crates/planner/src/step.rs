@@ -390,6 +390,19 @@ impl std::fmt::Debug for Planner {
     }
 }
 
+/// Go to `positions` from `from` in one step of `step_s`, arriving at the mean velocity.
+fn move_command(positions: Vec<f64>, from: &[f64], step_s: f64) -> Command {
+    let velocities = positions
+        .iter()
+        .zip(from)
+        .map(|(next, now)| (next - now) / step_s)
+        .collect();
+    Command::Move {
+        positions,
+        velocities,
+    }
+}
+
 fn micros(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e6
 }
@@ -789,7 +802,7 @@ impl Planner {
             }
             if !ik.outcome.is_ok() && self.config.backoff.closest {
                 // The lowest U among the closest configurations, if below U at Δ = 0.
-                let mut best: Option<(f64, Vec<f64>, TermValues)> = None;
+                let mut best: Option<(Vec<f64>, Isometry3<f64>, TermValues)> = None;
                 for candidate in closest {
                     if candidate.iter().zip(q).all(|(a, b)| (a - b).abs() < 1e-9) {
                         continue;
@@ -800,26 +813,16 @@ impl Planner {
                     let (terms, _) = objective.evaluate_pose(&pose);
                     if terms.total.is_finite()
                         && terms.total < u_start
-                        && best.as_ref().is_none_or(|(u, _, _)| terms.total < *u)
+                        && best.as_ref().is_none_or(|(_, _, b)| terms.total < b.total)
                     {
-                        best = Some((terms.total, candidate, terms));
+                        best = Some((candidate, pose, terms));
                     }
                 }
-                if let Some((_, positions, terms)) = best {
+                if let Some((positions, pose, terms)) = best {
                     output.closest_commanded = true;
                     output.terms = Some(terms);
-                    self.model
-                        .fk_all_in_world(&positions, &mut self.fk_scratch)?;
-                    output.world_from_camera_goal = Some(self.fk_scratch[self.model.tip_index()]);
-                    let velocities = positions
-                        .iter()
-                        .zip(q)
-                        .map(|(next, now)| (next - now) / self.config.step_s)
-                        .collect();
-                    output.command = Command::Move {
-                        positions,
-                        velocities,
-                    };
+                    output.world_from_camera_goal = Some(pose);
+                    output.command = move_command(positions, q, self.config.step_s);
                 }
             }
         }
@@ -827,15 +830,7 @@ impl Planner {
         output.ik = StepIkOutcome::Ran(ik.outcome);
         if ik.outcome.is_ok() {
             output.step_fraction = Some(fraction);
-            let velocities =
-                ik.q.iter()
-                    .zip(q)
-                    .map(|(next, now)| (next - now) / self.config.step_s)
-                    .collect();
-            output.command = Command::Move {
-                positions: ik.q,
-                velocities,
-            };
+            output.command = move_command(ik.q, q, self.config.step_s);
         }
         if horizon_s > 0.0 {
             // A few steps' fields at most (stamps that stall or run backwards must not

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use sightline_perception::{DepthCodec, PinholeIntrinsics, RangeLimits, encode};
 use sightline_planner::{
     CameraMount, Command, DepthInput, FrameRejection, OptimizerConfig, Planner, PlannerConfig,
-    StepIkOutcome, StepInput, TargetSighting, UConfiguration,
+    StepIkOutcome, StepInput, StepOutput, TargetSighting, UConfiguration,
 };
 use sightline_robot::{RobotModel, iiwa14};
 
@@ -70,27 +70,33 @@ fn camera_from_target(planner: &Planner, target: &Point3<f64>, q: &[f64]) -> Iso
     )
 }
 
-#[test]
-fn a_seen_target_is_tracked_within_the_joint_velocity_bound() {
-    let mut planner = planner(UConfiguration::TrackOcclCol);
-    // The target 2.5 cm above where the camera looks, 1 m away: one step of a 0.5 m/s
-    // target.
-    let target = Point3::new(-1.0, 2.1, 1.525);
+/// The first step, from [`Q0`] at stamp 0, with the wrist camera seeing `target` (a
+/// geometric sighting: no reprojection error).
+fn first_step_seeing(planner: &mut Planner, target: &Point3<f64>) -> StepOutput {
     let mount = wrist();
     let sighting = TargetSighting {
         stamp_ns: 0,
-        camera_from_target: camera_from_target(&planner, &target, &Q0),
+        camera_from_target: camera_from_target(planner, target, &Q0),
         mount: &mount,
         reprojection_error_px: None,
     };
-    let out = planner
+    planner
         .step(&StepInput {
             stamp_ns: 0,
             joint_positions: &Q0,
             frames: &[],
             target: Some(sighting),
         })
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn a_seen_target_is_tracked_within_the_joint_velocity_bound() {
+    let mut planner = planner(UConfiguration::TrackOcclCol);
+    // The target 2.5 cm above where the camera looks, 1 m away: one step of a 0.5 m/s
+    // target.
+    let target = Point3::new(-1.0, 2.1, 1.525);
+    let out = first_step_seeing(&mut planner, &target);
     assert!(out.target_seen);
     let tracked = out.target_in_world.unwrap();
     assert!(
@@ -380,22 +386,7 @@ fn an_unmet_goal_sends_the_arm_to_the_closest_configuration_or_holds() {
         config.backoff.closest = closest;
         let mut planner = Planner::new(model(), config, None).unwrap();
         // The target well off the optical axis: Δ turns the camera as far as the box allows.
-        let target = target_point();
-        let mount = wrist();
-        let sighting = TargetSighting {
-            stamp_ns: 0,
-            camera_from_target: camera_from_target(&planner, &target, &Q0),
-            mount: &mount,
-            reprojection_error_px: None,
-        };
-        let out = planner
-            .step(&StepInput {
-                stamp_ns: 0,
-                joint_positions: &Q0,
-                frames: &[],
-                target: Some(sighting),
-            })
-            .unwrap();
+        let out = first_step_seeing(&mut planner, &target_point());
         (planner, out)
     };
     let (planner, out) = run(true);
