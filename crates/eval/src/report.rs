@@ -294,47 +294,33 @@ fn stats(mut values: Vec<f64>) -> StageStats {
 
 /// The row's numbers from its tests.
 pub fn row_numbers(tests: &[&TestResult]) -> RowNumbers {
-    let n = tests.len().max(1) as f64;
     RowNumbers {
         collision_failures: tests.iter().filter(|t| t.metrics.collided).count() as u32,
-        elapsed_steps: tests
-            .iter()
-            .map(|t| f64::from(t.metrics.elapsed_steps))
-            .sum::<f64>()
-            / n,
-        ik_failure_rate: tests.iter().map(|t| t.metrics.ik_failure_rate).sum::<f64>() / n,
-        tracking_rate: tests.iter().map(|t| t.metrics.tracking_rate).sum::<f64>() / n,
+        elapsed_steps: mean_over(tests, |t| f64::from(t.metrics.elapsed_steps)),
+        ik_failure_rate: mean_over(tests, |t| t.metrics.ik_failure_rate),
+        tracking_rate: mean_over(tests, |t| t.metrics.tracking_rate),
     }
+}
+
+/// The mean of `f` over a row's tests (0 for no tests).
+fn mean_over(tests: &[&TestResult], f: impl Fn(&TestResult) -> f64) -> f64 {
+    tests.iter().map(|t| f(t)).sum::<f64>() / tests.len().max(1) as f64
+}
+
+/// The share of `items` for which `f` holds (0 for none).
+fn share_of<T>(items: &[T], f: impl Fn(&T) -> bool) -> f64 {
+    items.iter().filter(|i| f(i)).count() as f64 / items.len().max(1) as f64
 }
 
 /// The row's back-off figures from its tests.
 pub fn row_diagnostics(tests: &[&TestResult]) -> RowDiagnostics {
-    let n = tests.len().max(1) as f64;
-    let share = |t: &TestResult, f: &dyn Fn(&crate::StepDiagnostics) -> bool| {
-        let steps = t.diagnostics.len().max(1) as f64;
-        t.diagnostics.iter().filter(|d| f(d)).count() as f64 / steps
-    };
+    let share =
+        |f: fn(&crate::StepDiagnostics) -> bool| mean_over(tests, |t| share_of(&t.diagnostics, f));
     RowDiagnostics {
-        full_step_ik_failure_rate: tests
-            .iter()
-            .map(|t| share(t, &|d| d.full_step_ik_failed))
-            .sum::<f64>()
-            / n,
-        backed_off_rate: tests
-            .iter()
-            .map(|t| share(t, &|d| d.step_fraction.is_some_and(|f| f < 1.0)))
-            .sum::<f64>()
-            / n,
-        closest_rate: tests
-            .iter()
-            .map(|t| share(t, &|d| d.closest_commanded))
-            .sum::<f64>()
-            / n,
-        target_rejected_rate: tests
-            .iter()
-            .map(|t| share(t, &|d| d.target_rejected))
-            .sum::<f64>()
-            / n,
+        full_step_ik_failure_rate: share(|d| d.full_step_ik_failed),
+        backed_off_rate: share(|d| d.step_fraction.is_some_and(|f| f < 1.0)),
+        closest_rate: share(|d| d.closest_commanded),
+        target_rejected_rate: share(|d| d.target_rejected),
         misses: miss_shares(tests),
     }
 }
@@ -342,23 +328,14 @@ pub fn row_diagnostics(tests: &[&TestResult]) -> RowDiagnostics {
 /// The row's misses by cause.
 fn miss_shares(tests: &[&TestResult]) -> MissShares {
     use sightline_sim::detect::Miss;
-    let n = tests.len().max(1) as f64;
-    let share = |f: &dyn Fn(Miss) -> bool| {
-        tests
-            .iter()
-            .map(|t| {
-                let steps = t.records.len().max(1) as f64;
-                t.records.iter().filter(|r| r.miss.is_some_and(f)).count() as f64 / steps
-            })
-            .sum::<f64>()
-            / n
-    };
+    let share =
+        |f: fn(Miss) -> bool| mean_over(tests, |t| share_of(&t.records, |r| r.miss.is_some_and(f)));
     MissShares {
-        occluded: share(&|m| m == Miss::Occluded),
-        out_of_view: share(&|m| m == Miss::OutOfView),
-        not_facing: share(&|m| m == Miss::NotFacing),
-        out_of_range: share(&|m| m == Miss::OutOfRange),
-        other: share(&|m| matches!(m, Miss::NoFrame | Miss::NotDetected | Miss::BadInput)),
+        occluded: share(|m| m == Miss::Occluded),
+        out_of_view: share(|m| m == Miss::OutOfView),
+        not_facing: share(|m| m == Miss::NotFacing),
+        out_of_range: share(|m| m == Miss::OutOfRange),
+        other: share(|m| matches!(m, Miss::NoFrame | Miss::NotDetected | Miss::BadInput)),
     }
 }
 
@@ -370,20 +347,10 @@ pub fn row_detection(tests: &[&TestResult]) -> Option<RowDetection> {
     {
         return None;
     }
-    let n = tests.len().max(1) as f64;
-    let share = |f: &dyn Fn(&sightline_sim::StepRecord, &sightline_sim::RenderedStep) -> bool| {
-        tests
-            .iter()
-            .map(|t| {
-                let steps = t.records.len().max(1) as f64;
-                t.records
-                    .iter()
-                    .filter(|r| r.rendered.as_ref().is_some_and(|d| f(r, d)))
-                    .count() as f64
-                    / steps
-            })
-            .sum::<f64>()
-            / n
+    let share = |f: fn(&sightline_sim::StepRecord, &sightline_sim::RenderedStep) -> bool| {
+        mean_over(tests, |t| {
+            share_of(&t.records, |r| r.rendered.as_ref().is_some_and(|d| f(r, d)))
+        })
     };
     let found_steps = || {
         tests
@@ -398,14 +365,13 @@ pub fn row_detection(tests: &[&TestResult]) -> Option<RowDetection> {
         .collect();
     reprojection.sort_by(f64::total_cmp);
     Some(RowDetection {
-        geometric_visible_rate: share(&|_, d| d.geometric_visible),
-        found_rate: share(&|r, _| r.detected),
-        missed_visible_rate: share(&|r, d| d.geometric_visible && !r.detected),
-        found_not_visible_rate: share(&|r, d| !d.geometric_visible && r.detected),
+        geometric_visible_rate: share(|_, d| d.geometric_visible),
+        found_rate: share(|r, _| r.detected),
+        missed_visible_rate: share(|r, d| d.geometric_visible && !r.detected),
+        found_not_visible_rate: share(|r, d| !d.geometric_visible && r.detected),
         position_error_median_m: quantile(&position, 0.5),
         position_error_p95_m: quantile(&position, 0.95),
-        position_error_over_5cm: position.iter().filter(|&&e| e > 0.05).count() as f64
-            / position.len().max(1) as f64,
+        position_error_over_5cm: share_of(&position, |&e| e > 0.05),
         reprojection_error_median_px: quantile(&reprojection, 0.5),
     })
 }
