@@ -345,6 +345,11 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     }
     let settings = settings_from(&args)?;
     let keys = Keys::new(&args.prefix).map_err(input_error)?;
+    // Every flag is checked before the reachability map, whose first build takes a minute:
+    // a bad endpoint or Zenoh config file fails at once.
+    args.zenoh
+        .to_config(&DefaultEndpoints::hub())
+        .map_err(input_error)?;
     let model = robot_model(&settings)?;
     let reach = reachability(&settings, &model)?;
     let joint_names = model.dof_names();

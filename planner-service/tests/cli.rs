@@ -35,7 +35,27 @@ fn bad_flags_exit_2_with_the_reason() {
     assert_usage_error(&["--u", "track_everything"], "track_everything");
     assert_usage_error(&["--prefix", "a//b"], "a//b");
     assert_usage_error(&["--duration-s", "nan"], "duration");
-    assert_usage_error(&["-e", "not an endpoint"], "not an endpoint");
+    // Refused before the reachability map is loaded or built (a minute on a new machine;
+    // the default `--u all` needs it): an empty map cache stays empty.
+    let cache =
+        std::env::temp_dir().join(format!("planner-service-cli-cache-{}", std::process::id()));
+    std::fs::create_dir_all(&cache).expect("a temporary folder");
+    let out = Command::new(env!("CARGO_BIN_EXE_planner-service"))
+        .args(["-e", "not an endpoint"])
+        .env("SIGHTLINE_REACH_CACHE", &cache)
+        .output()
+        .expect("the planner-service binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("not an endpoint"), "{stderr}");
+    let built: Vec<_> = std::fs::read_dir(&cache)
+        .expect("the cache folder")
+        .collect();
+    assert!(
+        built.is_empty(),
+        "a bad endpoint was refused only after the map: {built:?}"
+    );
+    std::fs::remove_dir_all(&cache).ok();
     assert_usage_error(
         &["--settings", "/nonexistent/planner.toml"],
         "/nonexistent/planner.toml",

@@ -33,7 +33,13 @@ use sightline_transport::zenoh::Session;
 use sightline_transport::zenoh::pubsub::Subscriber;
 use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs};
 
-/// The default bound on any single wait.
+pub mod stop;
+pub use stop::StopTiming;
+
+/// The default bound on any single wait: a timeout, never a measurement. Each wait it
+/// bounds takes well under a second (a session opening, a subscription, a state or frame at
+/// 20-250 Hz, a process printing its ready line); 15 s means the process is stuck, and the
+/// test fails saying what it waited for.
 pub const WAIT: Duration = Duration::from_secs(15);
 
 /// The target directory of the running test (`target/<profile>`): the test executable lives
@@ -295,7 +301,8 @@ impl Service {
             }
             if let Some(status) = self.child.try_wait()? {
                 self.status = Some(status);
-                // Let the reader threads drain what is left in the pipes.
+                // Let the reader threads drain what is left in the pipes (the process has
+                // exited; the pipes are already closed).
                 std::thread::sleep(Duration::from_millis(50));
                 return Ok(status);
             }
@@ -306,7 +313,7 @@ impl Service {
                     self.stderr_tail(30)
                 );
             }
-            std::thread::sleep(Duration::from_millis(10));
+            std::thread::sleep(Duration::from_millis(10)); // polling
         }
     }
 
@@ -485,7 +492,7 @@ impl<T: WireMessage + Clone + Send + Sync + 'static> Recorder<T> {
                         return hit.clone();
                     }
                 }
-                tokio::time::sleep(Duration::from_millis(2)).await;
+                tokio::time::sleep(Duration::from_millis(2)).await; // polling, under `within`
             }
         })
         .await?;

@@ -9,21 +9,14 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, ensure};
-use robot_bridge::bridge::load_model;
-use robot_bridge::{BridgeConfig, Settings};
+use robot_bridge::BridgeConfig;
 use sightline_schemas::{BridgeMode, Header, JointCommand, JointState, Keys, WireMessage};
-use sightline_system_tests::{Hub, Received, Recorder, Service, WAIT, unique_prefix};
+use sightline_system_tests::stop::default_bridge_config as bridge_config;
+use sightline_system_tests::{Hub, Received, Recorder, Service, StopTiming, WAIT, unique_prefix};
 use sightline_transport::{command_publisher, now_ns};
 
 const ROBOT: &str = "iiwa";
 const MS: i64 = 1_000_000;
-
-/// The bridge's limits as its default settings resolve them.
-fn bridge_config() -> BridgeConfig {
-    let settings = Settings::defaults().expect("the embedded settings");
-    let model = load_model(&settings, "defaults").expect("the shipped iiwa");
-    BridgeConfig::from_settings(&settings, &model, "defaults").expect("a config")
-}
 
 struct Rig {
     hub: Hub,
@@ -96,6 +89,8 @@ impl Rig {
         speed: f64,
     ) -> anyhow::Result<Service> {
         let planner = self.streamer(planner_id, amplitude_rad)?;
+        // `after` is a settling delay before looking for speed, not a bound; every wait here
+        // is bounded by WAIT (15 s) and fails with the bridge's stderr.
         let running = self.wait_mode(BridgeMode::Running, None).await?;
         self.states
             .wait_for("the arm at speed", WAIT, Some(running.at + after), |s| {
@@ -120,6 +115,18 @@ impl Rig {
         self.states
             .wait_for(&format!("mode {mode}"), WAIT, since, |s| s.mode == mode)
             .await
+            .with_context(|| self.bridge.stderr_tail(20))
+    }
+
+    /// The first state that counts at least `n` dropped commands: the bridge has handled
+    /// every command sent before the `n`th refused one (within [`WAIT`]).
+    async fn wait_dropped(&self, n: u64) -> anyhow::Result<JointState> {
+        self.states
+            .wait_for(&format!("{n} commands dropped"), WAIT, None, |s| {
+                s.commands_dropped >= n
+            })
+            .await
+            .map(|r| r.message)
             .with_context(|| self.bridge.stderr_tail(20))
     }
 
@@ -216,6 +223,7 @@ async fn killing_the_commanding_process_stops_the_arm_within_watchdog_and_brakin
     let mut planner = rig
         .start_moving("planner", 0.6, Duration::from_millis(500), 0.4)
         .await?;
+    let killed_ns = now_ns();
     planner.kill()?;
     let killed_at = Instant::now();
     let at_kill = rig.latest()?;
@@ -226,29 +234,15 @@ async fn killing_the_commanding_process_stops_the_arm_within_watchdog_and_brakin
     );
     let stopping = rig.wait_mode(BridgeMode::Stopping, Some(killed_at)).await?;
     let stopped = rig.wait_mode(BridgeMode::Stopped, Some(killed_at)).await?;
-    let took = stopped.at.duration_since(killed_at).as_secs_f64();
-    // The arm follows the last command until the watchdog fires, so brake from the fastest
-    // speed seen between the kill and the first Stopping state.
-    let peak_speeds: Vec<f64> = rig
-        .states
-        .snapshot()
-        .iter()
-        .filter(|r| r.at >= killed_at && r.at <= stopping.at)
-        .map(|r| r.message.velocities.clone())
-        .fold(vec![0.0; 7], |m, v| {
-            m.iter().zip(&v).map(|(a, b)| a.max(b.abs())).collect()
-        });
-    let braking_s = peak_speeds
-        .iter()
-        .zip(&config.limits)
-        .map(|(v, l)| v / l.acceleration)
-        .fold(0.0, f64::max);
-    // Loopback delivery and scheduling on a shared 2-core machine: 150 ms of slack.
-    let bound = config.watchdog_timeout_s + braking_s + 0.15;
-    assert!(
-        took <= bound,
-        "Stopped {took:.3} s after the kill; bound {bound:.3} s (watchdog {} + braking {braking_s:.3} + 0.15)",
-        config.watchdog_timeout_s
+    // Timed on the bridge's own stamps from its last accepted command, bounded by the
+    // watchdog + braking from the fastest speed seen + slack (StopTiming::check).
+    let stop = StopTiming::of(&rig.states.snapshot(), &stopped.message)?;
+    stop.check(
+        "planner killed",
+        &stopped.message,
+        &config,
+        Some(killed_ns),
+        None,
     );
     assert!(
         stopping.message.fault_reason.contains("watchdog"),
@@ -261,15 +255,13 @@ async fn killing_the_commanding_process_stops_the_arm_within_watchdog_and_brakin
         stopped.message.fault_reason
     );
     assert_eq!(max_speed(&stopped.message), 0.0);
-    // It stays stopped.
+    // It stays stopped: a 300 ms window of states to judge (75 ticks), not a bound.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let later = rig.latest()?;
     assert_eq!(later.mode, BridgeMode::Stopped);
     assert_eq!(later.positions, stopped.message.positions);
     let (v, a) = assert_limits_held(&rig.states.snapshot(), &config);
-    eprintln!(
-        "stopped {took:.3} s after SIGKILL (bound {bound:.3} s); peak speed {v:.2} and acceleration {a:.2} of the limits"
-    );
+    eprintln!("peak speed {v:.2} and acceleration {a:.2} of the limits");
     Ok(())
 }
 
@@ -353,8 +345,10 @@ async fn malformed_nan_out_of_order_stale_unknown_and_burst_commands_are_counted
     // A planner that thinks the arm is elsewhere: refused while Stopped.
     let elsewhere = next(q0.iter().map(|q| q + 0.3).collect());
     send(elsewhere.encode()).await?;
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    let held = rig.latest()?;
+    // Waits for the bridge to have counted every one of them (it handles them in order), on
+    // its own counter rather than after a fixed sleep.
+    let refused = malformed.len() as u64 + non_finite + 5;
+    let held = rig.wait_dropped(refused).await?;
     assert_eq!(held.mode, BridgeMode::Stopped);
     assert_eq!(held.positions, q0, "the arm moved on refused commands");
     assert_eq!(held.commands_accepted, 0);
@@ -373,8 +367,7 @@ async fn malformed_nan_out_of_order_stale_unknown_and_burst_commands_are_counted
     for _ in 0..3 {
         send(first_bytes.clone()).await?;
     }
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    let mid = rig.latest()?;
+    let mid = rig.wait_dropped(refused + 7).await?;
     assert_eq!(mid.commands_accepted, 1);
 
     // A burst of 1,000 valid commands as fast as the publisher goes, with targets far outside
@@ -389,6 +382,7 @@ async fn malformed_nan_out_of_order_stale_unknown_and_burst_commands_are_counted
             .await
             .map_err(|e| anyhow!("{e}"))?;
     }
+    // Printed only: how fast the test's publisher went.
     let burst_s = burst_from.elapsed().as_secs_f64();
     // The watchdog (2 s here) stops the arm after the burst.
     let stopped = rig.wait_mode(BridgeMode::Stopped, Some(burst_from)).await?;
@@ -421,16 +415,31 @@ async fn malformed_nan_out_of_order_stale_unknown_and_burst_commands_are_counted
         7,
         "burst commands refused: {counters}"
     );
-    let ticks_in_burst = (burst_s / config.tick_s).ceil() as u64 + 2;
+    // Each controller tick uses at most one command; the ticks that can have used one are
+    // those from the first state counting a burst command to the first counting them all,
+    // by the bridge's own tick numbers (not the test's clock: delivery may trail the sending),
+    // and one more (the last command counted in a tick may be used in the next).
+    let states = rig.states.snapshot();
+    let tick_of = |count: u64| {
+        states
+            .iter()
+            .find(|s| s.message.commands_accepted >= count)
+            .map(|s| s.message.header.seq)
+    };
+    let (first_tick, last_tick) = (
+        tick_of(mid.commands_accepted + 1).context("no state counts a burst command")?,
+        tick_of(stopped.message.commands_accepted).context("no state counts the whole burst")?,
+    );
+    let ticks_in_burst = last_tick - first_tick + 2;
     assert!(
         superseded + ticks_in_burst >= burst_accepted,
-        "latest wins: {superseded} of {burst_accepted} superseded over about {ticks_in_burst} ticks"
+        "latest wins: {superseded} of {burst_accepted} superseded over {ticks_in_burst} ticks"
     );
     assert_eq!(
         stopped.message.commands_dropped,
         counters["dropped_total"].as_u64().unwrap_or(0)
     );
-    let (v, a) = assert_limits_held(&rig.states.snapshot(), &config);
+    let (v, a) = assert_limits_held(&states, &config);
     eprintln!("peak speed {v:.2} and acceleration {a:.2} of the limits");
     assert!(
         v > 0.5,
@@ -455,6 +464,7 @@ async fn the_bridge_comes_up_stopped_and_moves_only_on_fresh_commands_from_the_m
 
     // A planner that still believes the arm is at its home: refused, and nothing moves.
     let publisher = command_publisher(rig.hub.session(), keys.robot_command(ROBOT)?).await?;
+    // Paced at 20 Hz like a planner: a rate, not a bound.
     let mut interval = tokio::time::interval(Duration::from_millis(50));
     for seq in 0..10 {
         interval.tick().await;
@@ -464,8 +474,7 @@ async fn the_bridge_comes_up_stopped_and_moves_only_on_fresh_commands_from_the_m
             .await
             .map_err(|e| anyhow!("{e}"))?;
     }
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    let after = rig.latest()?;
+    let after = rig.wait_dropped(10).await?;
     assert_eq!(after.mode, BridgeMode::Stopped);
     assert_eq!(after.positions, initial);
     assert_eq!(after.commands_accepted, 0);
@@ -556,6 +565,7 @@ async fn the_bridge_resident_memory_stays_within_30_mb() -> anyhow::Result<()> {
     let rig = Rig::start("memory", &[]).await?;
     let _planner = rig.streamer("planner", 0.4)?;
     rig.wait_mode(BridgeMode::Running, None).await?;
+    // Two seconds of streaming (500 ticks) before reading the peak: a window, not a bound.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let (rss_kb, hwm_kb) = rig.bridge.resident_memory_kb()?;
     eprintln!("robot-bridge resident memory while streaming: VmRSS {rss_kb} kB, VmHWM {hwm_kb} kB");

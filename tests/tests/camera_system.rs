@@ -119,7 +119,7 @@ fn fake_arm(hub: &Net, keys: &Keys) -> tokio::task::JoinHandle<()> {
                 commands_dropped: 0,
             };
             let _ = session.put(key.clone(), state.encode()).await;
-            tokio::time::sleep(Duration::from_millis(10)).await;
+            tokio::time::sleep(Duration::from_millis(10)).await; // a 100 Hz fake arm: a rate
         }
     })
 }
@@ -392,9 +392,12 @@ async fn killing_one_camera_leaves_the_other_publishing_and_removes_its_liveline
             .await?;
     }
     ensure!(alive_cameras(&hub, &keys).await? == ["external", "wrist"]);
+    // `kill` returns once the process is reaped: nothing it captured can carry a later stamp.
     wrist.kill()?;
     let killed = Instant::now();
-    // The token goes within moments (not after a lease).
+    let killed_ns = now_ns();
+    // The token goes within moments (the router sees the connection close), not after a
+    // lease; 5 s bounds the wait on a loaded machine, and the time is printed.
     let deadline = killed + Duration::from_secs(5);
     loop {
         let alive = alive_cameras(&hub, &keys).await?;
@@ -405,7 +408,7 @@ async fn killing_one_camera_leaves_the_other_publishing_and_removes_its_liveline
             Instant::now() < deadline,
             "tokens still {alive:?} 5 s after SIGKILL"
         );
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        tokio::time::sleep(Duration::from_millis(50)).await; // polling
     }
     let token_gone_ms = killed.elapsed().as_millis();
     // The other camera goes on; the killed one is silent.
@@ -423,12 +426,14 @@ async fn killing_one_camera_leaves_the_other_publishing_and_removes_its_liveline
             f.header.seq >= first.message.header.seq + 10
         })
         .await?;
+    // Judged on the frames' own capture stamps (the camera's wall clock, no offset here), not
+    // on when they reached the test, which a loaded machine delays.
     let late = wrist_frames
         .snapshot()
         .iter()
-        .filter(|r| r.at > killed + Duration::from_millis(200))
+        .filter(|r| r.message.header.stamp_ns > killed_ns)
         .count();
-    ensure!(late == 0, "{late} wrist frames after its kill");
+    ensure!(late == 0, "{late} wrist frames captured after its kill");
     eprintln!("liveliness token gone {token_gone_ms} ms after SIGKILL");
     arm.abort();
     Ok(())
@@ -486,6 +491,7 @@ async fn a_camera_fed_garbage_on_its_input_keys_counts_and_drops_it_and_keeps_pu
             .unwrap();
         hub.session().put(joint_key.clone(), flipped).await.unwrap();
         sent += 2;
+        // Paced, so that congestion control drops none of the garbage before it is counted.
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     wrist.wait_for_stderr("bad input buffers", WAIT)?;
@@ -562,6 +568,7 @@ async fn the_sim_node_without_arm_or_planner_runs_its_duration_and_reports_it() 
     )?;
     let status = sim.wait_exit(WAIT)?;
     ensure!(status.success(), "exit {status}: {}", sim.stderr_tail(20));
+    // The process has exited: these only wait for its pipes to drain (already read).
     sim.wait_for_stderr("no joint state yet", Duration::from_secs(1))?;
     sim.wait_for_stdout("tracking rate", Duration::from_secs(1))?;
     let report = read_report(&json)?;
@@ -617,7 +624,7 @@ async fn the_sim_node_scores_tracking_from_the_arm_and_ik_failures_from_the_plan
                 newest_frame_age_ms: 5.0,
             };
             let _ = session.put(status_key.clone(), status.encode()).await;
-            tokio::time::sleep(Duration::from_millis(50)).await;
+            tokio::time::sleep(Duration::from_millis(50)).await; // a 20 Hz fake planner: a rate
         }
     });
     let mut sim = sim_node(

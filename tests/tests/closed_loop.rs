@@ -16,9 +16,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, ensure};
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
+use sightline_system_tests::stop::default_bridge_config;
 use sightline_system_tests::{
-    Hub, Recorder, Service, WAIT, scratch_dir, small_scenario, unique_prefix, within,
+    Hub, Recorder, Service, StopTiming, WAIT, scratch_dir, small_scenario, unique_prefix, within,
 };
+use sightline_transport::now_ns;
 
 const ROBOT: &str = "iiwa";
 const PLANNER: &str = "planner";
@@ -233,7 +235,9 @@ fn assert_no_jump(states: &[sightline_system_tests::Received<JointState>]) {
 async fn the_closed_loop_tracks_the_target() {
     let _machine = MACHINE.lock().await;
     let mut run = Loop::start("tracks", "s1-0", 10.0, &[]).await.unwrap();
-    let report = run.sim_report(Duration::from_secs(120)).unwrap();
+    // A timeout on the sim node's exit: its scenario lasts 10 s of wall time, and startup
+    // (the planner loads its reach map) 5-40 s loaded.
+    let report = run.sim_report(Duration::from_secs(120)).unwrap(); // a timeout, as above
     let tracking = rate(&report, "tracking_rate").unwrap();
     let commands = run.commands.len();
     eprintln!("closed loop, 10 s, no obstacles: tracking {tracking:.3}, {commands} commands");
@@ -253,11 +257,13 @@ async fn the_closed_loop_tracks_the_target() {
 async fn killing_one_camera_leaves_the_loop_running_on_the_other() {
     let _machine = MACHINE.lock().await;
     let mut run = Loop::start("one-camera", "s1-0", 12.0, &[]).await.unwrap();
+    // A wait for both cameras' frames to be fused (5-40 s loaded, as above).
     run.wait_fusing(2, Duration::from_secs(60)).await.unwrap();
     // SIGKILL the external camera (the second one started).
     run.cameras[1].kill().unwrap();
     let killed = Instant::now();
-    // The planner keeps stepping on the wrist camera's frames alone...
+    // The planner keeps stepping on the wrist camera's frames alone... From 0.5 s after the
+    // kill (frames in flight are fused), 20 steps (1 s at 20 Hz), within WAIT (15 s).
     let settled = killed + Duration::from_millis(500);
     let later = within("steps after the kill", WAIT, async {
         loop {
@@ -270,7 +276,7 @@ async fn killing_one_camera_leaves_the_loop_running_on_the_other() {
             if steps.len() >= 20 {
                 return steps;
             }
-            tokio::time::sleep(Duration::from_millis(50)).await;
+            tokio::time::sleep(Duration::from_millis(50)).await; // polling
         }
     })
     .await
@@ -312,6 +318,7 @@ async fn a_killed_planner_stops_the_bridge_and_a_restarted_one_resumes_without_a
     let mut run = Loop::start("planner-restart", "s1-0", 30.0, &[])
         .await
         .unwrap();
+    // A wait for the loop's cold start (5-40 s loaded).
     run.states
         .wait_for("the arm running", Duration::from_secs(60), None, |s| {
             s.mode == BridgeMode::Running
@@ -320,25 +327,31 @@ async fn a_killed_planner_stops_the_bridge_and_a_restarted_one_resumes_without_a
         .map_err(|e| anyhow!("{e}\nplanner: {}", run.planner_tail()))
         .unwrap();
     let mut planner = run.planner.take().unwrap();
+    let killed_ns = now_ns();
     planner.kill().unwrap();
     let killed = Instant::now();
-    // Watchdog 100 ms, then a controlled stop within the deceleration limits (under a
-    // second from the iiwa's speeds at 10 rad/s²).
+    // A timeout on the wait, not a measurement: the stop is timed on the bridge's own
+    // stamps, from its last accepted command (watchdog 100 ms, then a controlled stop within
+    // the deceleration limits).
     let stopped = run
         .states
         .wait_for(
             "the bridge to stop",
-            Duration::from_secs(3),
+            Duration::from_secs(10),
             Some(killed),
             |s| s.mode == BridgeMode::Stopped,
         )
         .await
         .unwrap();
-    let took = stopped.at.duration_since(killed);
-    assert!(
-        took < Duration::from_millis(1500),
-        "stopped {took:?} after the planner died"
-    );
+    StopTiming::of(&run.states.snapshot(), &stopped.message)
+        .unwrap()
+        .check(
+            "planner killed",
+            &stopped.message,
+            &default_bridge_config(),
+            Some(killed_ns),
+            None,
+        );
     assert!(!stopped.message.fault_reason.is_empty(), "a stop says why");
     // A new planner process with the same id: its sequence numbers start again at 0.
     run.planner = Some(run.spawn_planner().unwrap());
@@ -346,6 +359,7 @@ async fn a_killed_planner_stops_the_bridge_and_a_restarted_one_resumes_without_a
     run.states
         .wait_for(
             "the arm running again",
+            // A wait: the new planner loads its reach map and fuses frames first.
             Duration::from_secs(60),
             Some(restarted),
             |s| s.mode == BridgeMode::Running,
@@ -353,6 +367,7 @@ async fn a_killed_planner_stops_the_bridge_and_a_restarted_one_resumes_without_a
         .await
         .map_err(|e| anyhow!("{e}\nplanner: {}", run.planner_tail()))
         .unwrap();
+    // Two seconds of motion to judge for jumps: a window, not a bound.
     tokio::time::sleep(Duration::from_secs(2)).await;
     assert_no_jump(&run.states.snapshot());
 }
@@ -372,7 +387,7 @@ async fn camera_clocks_200_ms_off_are_corrected_or_refused_never_fused_at_the_wr
     )
     .await
     .unwrap();
-    run.wait_fusing(1, Duration::from_secs(60)).await.unwrap();
+    run.wait_fusing(1, Duration::from_secs(60)).await.unwrap(); // a wait for the cold start
     let planner = run.planner.as_ref().unwrap();
     planner
         .wait_for_stderr("`wrist`: its clock runs ahead of ours", WAIT)
@@ -385,6 +400,7 @@ async fn camera_clocks_200_ms_off_are_corrected_or_refused_never_fused_at_the_wr
     // Only the corrected wrist frames are fused: one camera's frames at 20 Hz, about one
     // per step (the planner fuses frames as they arrive, so a step may count 0, 1 or 2),
     // where both cameras' would be about two per step.
+    // A 2 s window (40 steps at 20 Hz; at least 20 asked: a late wake-up only lengthens it).
     let watched = Instant::now();
     tokio::time::sleep(Duration::from_secs(2)).await;
     let statuses = run.statuses.snapshot();

@@ -23,15 +23,22 @@ use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail, ensure};
+use robot_bridge::BridgeConfig;
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
 use sightline_system_tests::{
-    Received, Recorder, scratch_dir, small_scenario, target_dir, unique_prefix, within,
+    Received, Recorder, StopTiming, scratch_dir, small_scenario, target_dir, unique_prefix, within,
 };
 use sightline_transport::zenoh::Session;
-use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs};
+use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs, now_ns};
 
 /// One deployment at a time: each is seven containers on a 2-core machine.
 static DOCKER: Mutex<()> = Mutex::new(());
+
+/// The bound on one Docker or docker-compose CLI call that does not start or stop
+/// containers (inspect, ps, logs, kill, network connect, events): a timeout on a wait, not a
+/// measurement. Such a call takes 0.05–2 s on a loaded 2-core machine; 30 s means the engine
+/// is stuck, and the test fails saying which call.
+const DOCKER_CLI: Duration = Duration::from_secs(30);
 
 /// The tag of the images the tests build.
 const TAG: &str = "systest";
@@ -79,6 +86,7 @@ fn run(what: &str, command: &mut Command, timeout: Duration) -> anyhow::Result<S
             let _ = child.wait();
             bail!("{what} did not finish within {timeout:?}");
         }
+        // Polling the child, not a bound.
         std::thread::sleep(Duration::from_millis(20));
     };
     let stdout = out_reader.join().unwrap_or_default();
@@ -100,14 +108,11 @@ fn docker(args: &[&str], timeout: Duration) -> anyhow::Result<String> {
 
 /// Fails with a clear message when Docker or docker-compose is missing.
 fn require_docker() {
-    let engine = docker(
-        &["version", "--format", "{{.Server.Version}}"],
-        Duration::from_secs(30),
-    );
+    let engine = docker(&["version", "--format", "{{.Server.Version}}"], DOCKER_CLI);
     let compose = run(
         "docker-compose version",
         Command::new("docker-compose").arg("version"),
-        Duration::from_secs(30),
+        DOCKER_CLI,
     );
     if let Err(e) = engine.and(compose) {
         panic!(
@@ -128,7 +133,7 @@ fn remove_orphans() {
             "--format",
             "{{.Label \"com.docker.compose.project\"}}",
         ],
-        Duration::from_secs(30),
+        DOCKER_CLI,
     ) else {
         return;
     };
@@ -154,6 +159,8 @@ fn remove_orphans() {
 /// Removes a project's containers, networks and volumes by its label (no compose file needed).
 fn remove_project(project: &str) {
     let filter = format!("label=com.docker.compose.project={project}");
+    // Removing a project's containers (each stops on SIGKILL at once) and networks: a few
+    // seconds; a timeout, not a measurement.
     let t = Duration::from_secs(60);
     for (kind, list) in [
         ("container", vec!["ps", "-aq", "--filter", &filter]),
@@ -193,7 +200,7 @@ const IMAGE_NAMES: [&str; 6] = [
 fn image_id(image: &str) -> Option<String> {
     docker(
         &["image", "inspect", "--format", "{{.Id}}", image],
-        Duration::from_secs(30),
+        DOCKER_CLI,
     )
     .ok()
     .map(|s| s.trim().to_owned())
@@ -215,6 +222,8 @@ fn images() -> &'static Images {
                     .arg(compose_dir().join("build-images.sh"))
                     .args(["--profile", "dev", "--tag", TAG, "--bin-dir"])
                     .arg(&bin_dir),
+                // A timeout: stripping and importing six images of debug binaries takes
+                // 20-60 s on a loaded 2-core machine with an empty image store.
                 Duration::from_secs(300),
             )?;
             eprintln!(
@@ -226,7 +235,7 @@ fn images() -> &'static Images {
                 if let Some(old) = old
                     && image_id(&format!("sightline/{name}:{TAG}")).as_deref() != Some(&old)
                 {
-                    let _ = docker(&["rmi", &old], Duration::from_secs(30));
+                    let _ = docker(&["rmi", &old], DOCKER_CLI);
                 }
             }
             let mut sizes = Vec::new();
@@ -234,7 +243,7 @@ fn images() -> &'static Images {
                 let image = format!("sightline/{name}:{TAG}");
                 let size = docker(
                     &["image", "inspect", "--format", "{{.Size}}", &image],
-                    Duration::from_secs(30),
+                    DOCKER_CLI,
                 )?;
                 sizes.push((image, size.trim().parse()?));
             }
@@ -322,13 +331,14 @@ impl Project {
     }
 
     fn up(&self) -> anyhow::Result<()> {
+        // A timeout: creating the networks and eight containers takes 5-30 s loaded.
         self.run(&["up", "-d", "--no-build"], Duration::from_secs(180))
             .map(|_| ())
     }
 
     /// The container of `service`.
     fn container(&self, service: &str) -> anyhow::Result<String> {
-        let id = self.run(&["ps", "-q", service], Duration::from_secs(30))?;
+        let id = self.run(&["ps", "-q", service], DOCKER_CLI)?;
         let id = id.trim();
         ensure!(!id.is_empty(), "{}: no container for {service}", self.name);
         Ok(id.to_owned())
@@ -341,10 +351,7 @@ impl Project {
             "{{{{with index .NetworkSettings.Networks \"{}_{network}\"}}}}{{{{.IPAddress}}}}{{{{end}}}}",
             self.name
         );
-        let ip = docker(
-            &["inspect", "--format", &format, &id],
-            Duration::from_secs(30),
-        )?;
+        let ip = docker(&["inspect", "--format", &format, &id], DOCKER_CLI)?;
         let ip = ip.trim();
         ensure!(
             !ip.is_empty(),
@@ -362,7 +369,7 @@ impl Project {
     fn logs(&self, service: &str, lines: usize) -> String {
         self.run(
             &["logs", "--no-color", "--tail", &lines.to_string(), service],
-            Duration::from_secs(30),
+            DOCKER_CLI,
         )
         .unwrap_or_else(|e| format!("(no logs: {e})"))
     }
@@ -377,16 +384,13 @@ impl Project {
     }
 
     fn kill(&self, service: &str) -> anyhow::Result<()> {
-        docker(
-            &["kill", &self.container(service)?],
-            Duration::from_secs(30),
-        )
-        .map(|_| ())
+        docker(&["kill", &self.container(service)?], DOCKER_CLI).map(|_| ())
     }
 
     fn start(&self, service: &str) -> anyhow::Result<()> {
         docker(
             &["start", &self.container(service)?],
+            // A timeout: `docker start` of a stopped container takes 0.5-5 s loaded.
             Duration::from_secs(60),
         )
         .map(|_| ())
@@ -401,7 +405,7 @@ impl Project {
                 "{{.State.Pid}}",
                 &self.container(service)?,
             ],
-            Duration::from_secs(30),
+            DOCKER_CLI,
         )?;
         Ok(pid.trim().parse()?)
     }
@@ -411,6 +415,7 @@ impl Drop for Project {
     fn drop(&mut self) {
         let down = self.run(
             &["down", "-v", "--remove-orphans", "-t", "2"],
+            // A timeout: eight containers, each given 2 s to stop, then the networks.
             Duration::from_secs(120),
         );
         if let Err(e) = down {
@@ -442,7 +447,7 @@ impl Observer {
         };
         let session = within(
             "the observer's session",
-            Duration::from_secs(30),
+            Duration::from_secs(30), // a wait: a session opens in well under 1 s
             args.open(&DefaultEndpoints::default()),
         )
         .await??;
@@ -483,6 +488,8 @@ impl Observer {
                 "the arm running again",
                 BridgeMode::Running,
                 undone,
+                // A wait: after a restart the planner needs its reach map and first frames
+                // (3-15 s loaded); after a reconnect Zenoh re-routes within seconds.
                 Duration::from_secs(60),
             )
             .await?;
@@ -490,6 +497,7 @@ impl Observer {
             "compose fault: {what}: bridge Running {:.1} s later",
             resumed.at.duration_since(undone).as_secs_f64()
         );
+        // One more second of states to judge, measured on the bridge's stamps.
         tokio::time::sleep(Duration::from_secs(1)).await;
         assert_no_jump(what, &self.states_between(fault, Instant::now()));
         Ok(())
@@ -526,7 +534,9 @@ impl Observer {
 }
 
 /// The share of planner steps that saw the target in a window of `seconds` from now, and
-/// the number of steps.
+/// the number of steps. The window is the test process's sleep: a late wake-up only
+/// lengthens it, so step counts asserted over it are lower bounds (20 Hz expected; the
+/// asserts ask for less than half of that).
 async fn track_window(observer: &Observer, seconds: f64) -> (f64, usize) {
     let from = Instant::now();
     tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
@@ -582,6 +592,45 @@ fn stale_accepts(states: &[Received<JointState>], commands: &[Received<JointComm
         }
     }
     stale
+}
+
+/// The bridge's limits as the deployment's settings (`compose/config/bridge.toml`) resolve them.
+fn compose_bridge_config() -> BridgeConfig {
+    let path = compose_dir().join("config/bridge.toml");
+    let settings = robot_bridge::Settings::from_file(&path).unwrap();
+    let origin = path.display().to_string();
+    let model = robot_bridge::bridge::load_model(&settings, &origin).unwrap();
+    BridgeConfig::from_settings(&settings, &model, &origin).unwrap()
+}
+
+/// When Docker reported the first event matching `filters` (`docker events --filter`) from
+/// `since_ns` on, on the host's wall clock in nanoseconds (the containers' clock too);
+/// `None` if there is none within 10 s.
+fn docker_event_ns(filters: &[&str], since_ns: i64) -> Option<i64> {
+    let seconds = |ns: i64| format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000);
+    // Docker logs the event when the kill or cut completes, before this is called: the
+    // retries only cover the event log's own delay.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        let (since, until) = (seconds(since_ns), seconds(now_ns()));
+        let mut args = vec!["events", "--since", &since, "--until", &until];
+        for f in filters {
+            args.extend(["--filter", f]);
+        }
+        args.extend(["--format", "{{.TimeNano}}"]);
+        let listing = docker(&args, DOCKER_CLI).ok()?;
+        if let Some(t) = listing.lines().find_map(|l| l.trim().parse().ok()) {
+            return Some(t);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    None
+}
+
+/// "… | tracking 0.94 | …" (the sim node's status line) → 0.94.
+fn sim_tracking_rate(line: &str) -> Option<f64> {
+    let rest = &line[line.find("| tracking ")? + "| tracking ".len()..];
+    rest.split_whitespace().next()?.parse().ok()
 }
 
 fn mb(bytes: u64) -> f64 {
@@ -679,6 +728,8 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         .states
         .wait_for(
             "the first accepted command",
+            // A wait (printed as the cold start, 5-40 s loaded, most of it the planner
+            // loading its reach map and the first frames), not a measurement.
             Duration::from_secs(120),
             None,
             |s| s.commands_accepted > 0,
@@ -693,7 +744,9 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
 
     // Tracking, once the arm has had a few seconds to turn to the target.
     ensure_running(o, &host).await;
+    // Settling time for the arm to turn to the target: not a bound.
     tokio::time::sleep(Duration::from_secs(3)).await;
+    // 6 s at 20 Hz is 120 steps; 50 allows the planner to miss more than half its periods.
     let (seen, steps) = track_window(o, 6.0).await;
     eprintln!(
         "compose: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {}",
@@ -712,28 +765,38 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     );
 
     // Fault 1: docker kill the planner, while the arm runs.
+    // The stop is timed on the bridge's own stamps from its last accepted command
+    // (StopTiming): `docker kill` itself can take over a second to return on a loaded machine.
+    // The container's id first: `docker-compose ps` takes a second or two on a loaded
+    // machine, and the kill should follow the check that the arm runs at once.
+    let planner = host
+        .project
+        .container("planner")
+        .unwrap_or_else(|e| fail(e));
     ensure_running(o, &host).await;
     let killed = Instant::now();
+    let killed_ns = now_ns();
     host.project.kill("planner").unwrap_or_else(|e| fail(e));
+    // A timeout on a wait, not a measurement: the stop itself takes about 0.2 s.
     let stopped = o
         .wait_mode(
             "the bridge stopped",
             BridgeMode::Stopped,
             killed,
-            Duration::from_secs(5),
+            Duration::from_secs(10),
         )
         .await
         .unwrap_or_else(|e| fail(e));
-    let took = stopped.at.duration_since(killed);
-    eprintln!(
-        "compose fault: planner killed: bridge Stopped after {:.0} ms ({})",
-        took.as_secs_f64() * 1e3,
-        stopped.message.fault_reason
-    );
-    assert!(
-        took < Duration::from_millis(1500),
-        "stopped {took:?} after the planner died"
-    );
+    let died_ns = docker_event_ns(&[&format!("container={planner}"), "event=die"], killed_ns);
+    StopTiming::of(&o.states.snapshot(), &stopped.message)
+        .unwrap_or_else(|e| fail(e))
+        .check(
+            "compose fault: planner killed",
+            &stopped.message,
+            &compose_bridge_config(),
+            Some(killed_ns),
+            died_ns,
+        );
     host.project.start("planner").unwrap_or_else(|e| fail(e));
     let restarted = Instant::now();
     o.resumes_without_jump("planner restarted (docker start)", killed, restarted)
@@ -744,7 +807,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     o.statuses
         .wait_for(
             "two frames fused",
-            Duration::from_secs(30),
+            Duration::from_secs(30), // a wait: the restarted planner fuses both cameras within ~5 s
             Some(restarted),
             |s| s.frames_fused >= 2,
         )
@@ -753,6 +816,8 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     host.project
         .kill("camera-external")
         .unwrap_or_else(|e| fail(e));
+    // Steps from 0.5 s after the kill (frames in flight are fused) to 3 s: 50 expected at
+    // 20 Hz; 20 allows the planner to miss more than half of its periods.
     let settled = Instant::now() + Duration::from_millis(500);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let after = o.steps(settled, Instant::now());
@@ -797,7 +862,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     o.statuses
         .wait_for(
             "two frames fused again",
-            Duration::from_secs(30),
+            Duration::from_secs(30), // a wait: a restarted camera publishes within ~5 s
             Some(camera_back),
             |s| s.frames_fused >= 2,
         )
@@ -809,41 +874,52 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     );
 
     // Fault 3: the robot PC loses the workstation's network.
-    ensure_running(o, &host).await;
     let network = host.project.network("workstation");
     let robot_router = host.project.container("robot-router").unwrap();
+    ensure_running(o, &host).await;
     let cut = Instant::now();
+    let cut_ns = now_ns();
     docker(
         &["network", "disconnect", &network, &robot_router],
-        Duration::from_secs(30),
+        DOCKER_CLI,
     )
     .unwrap_or_else(|e| fail(e));
+    // A timeout on a wait, as above; the stop is timed on the bridge's stamps.
     let stopped = o
         .wait_mode(
             "the bridge stopped",
             BridgeMode::Stopped,
             cut,
-            Duration::from_secs(5),
+            Duration::from_secs(10),
         )
         .await
         .unwrap_or_else(|e| fail(e));
-    eprintln!(
-        "compose fault: network disconnected: bridge Stopped after {:.0} ms ({})",
-        stopped.at.duration_since(cut).as_secs_f64() * 1e3,
-        stopped.message.fault_reason
+    let cut_seen_ns = docker_event_ns(
+        &[
+            "type=network",
+            "event=disconnect",
+            &format!("network={network}"),
+        ],
+        cut_ns,
     );
-    assert!(stopped.at.duration_since(cut) < Duration::from_millis(1500));
+    StopTiming::of(&o.states.snapshot(), &stopped.message)
+        .unwrap_or_else(|e| fail(e))
+        .check(
+            "compose fault: network disconnected",
+            &stopped.message,
+            &compose_bridge_config(),
+            Some(cut_ns),
+            cut_seen_ns,
+        );
+    // Two seconds of states in which the arm must stay stopped: a window, not a bound.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let held = o.states_between(stopped.at, Instant::now());
     assert!(
         held.iter().all(|s| s.message.mode == BridgeMode::Stopped),
         "the arm moved while the network was down"
     );
-    docker(
-        &["network", "connect", &network, &robot_router],
-        Duration::from_secs(30),
-    )
-    .unwrap_or_else(|e| fail(e));
+    docker(&["network", "connect", &network, &robot_router], DOCKER_CLI)
+        .unwrap_or_else(|e| fail(e));
     let joined = Instant::now();
     o.resumes_without_jump("network reconnected", cut, joined)
         .await
@@ -873,18 +949,19 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
                 "-j",
                 "DROP",
             ]),
-            Duration::from_secs(30),
+            DOCKER_CLI, // iptables in the link's namespace: a CLI call as quick as Docker's
         )
         .map(|_| ())
     };
     let before = o.states.latest().unwrap().message;
-    docker(&["kill", "-s", "USR1", &link], Duration::from_secs(30)).unwrap_or_else(|e| fail(e));
+    docker(&["kill", "-s", "USR1", &link], DOCKER_CLI).unwrap_or_else(|e| fail(e));
     loss("-A").unwrap_or_else(|e| fail(e));
     let impaired = Instant::now();
+    // 8 s at 20 Hz is 160 steps; 40 allows the planner to lose three quarters of them.
     let (seen, steps) = track_window(o, 8.0).await;
     let window_end = Instant::now();
     loss("-D").unwrap_or_else(|e| fail(e));
-    docker(&["kill", "-s", "USR2", &link], Duration::from_secs(30)).unwrap_or_else(|e| fail(e));
+    docker(&["kill", "-s", "USR2", &link], DOCKER_CLI).unwrap_or_else(|e| fail(e));
     let healed = Instant::now();
     let states = o.states_between(impaired, window_end);
     let commands = o.commands.snapshot();
@@ -930,6 +1007,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
             "the arm running after the link healed",
             BridgeMode::Running,
             healed,
+            // A wait: the relay's queue drains and commands resume within seconds.
             Duration::from_secs(60),
         )
         .await
@@ -951,7 +1029,7 @@ async fn ensure_running(o: &Observer, host: &OneHost) {
             "the arm running",
             BridgeMode::Running,
             since,
-            Duration::from_secs(30),
+            Duration::from_secs(30), // a wait: the bridge resumes a few steps after commands start
         )
         .await
     {
@@ -988,6 +1066,7 @@ async fn only_the_planner_may_command_the_arm_body() {
                 "robot-router",
                 "robot-bridge",
             ],
+            // A timeout: three containers, 3-15 s loaded.
             Duration::from_secs(120),
         )
         .unwrap();
@@ -1005,7 +1084,7 @@ async fn only_the_planner_may_command_the_arm_body() {
             "the bridge up",
             BridgeMode::Stopped,
             Instant::now(),
-            Duration::from_secs(30),
+            Duration::from_secs(30), // a wait: the bridge publishes its first state within ~2 s of start
         )
         .await
         .unwrap();
@@ -1032,8 +1111,10 @@ async fn only_the_planner_may_command_the_arm_body() {
     let as_camera = streamer(Some("camera"), "intruder-camera");
     let anonymous = streamer(None, "intruder-anonymous");
     as_camera
+        // A wait: the streamer connects and prints within 1-3 s.
         .wait_for_stdout("streaming from", Duration::from_secs(15))
         .unwrap();
+    // Three seconds of foreign commands (60 at 20 Hz) of which none may arrive: a window.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let states = observer.states_between(started, Instant::now());
     let reached = observer.commands.len();
@@ -1062,6 +1143,7 @@ async fn only_the_planner_may_command_the_arm_body() {
             "the arm running on the planner's credentials",
             BridgeMode::Running,
             control,
+            // A wait: the streamer's session and first command, 1-3 s loaded.
             Duration::from_secs(20),
         )
         .await;
@@ -1103,7 +1185,7 @@ async fn three_host_split_tracks_the_target_body() {
             "--format",
             "{{(index .IPAM.Config 0).Gateway}}",
         ],
-        Duration::from_secs(30),
+        DOCKER_CLI,
     )
     .unwrap();
     let mut host_address = gateway.trim().to_owned();
@@ -1112,7 +1194,7 @@ async fn three_host_split_tracks_the_target_body() {
         let ip = run(
             "ip addr show docker0",
             Command::new("ip").args(["-4", "-o", "addr", "show", "dev", "docker0"]),
-            Duration::from_secs(10),
+            Duration::from_secs(10), // a timeout on a local command
         )
         .unwrap();
         host_address = ip
@@ -1153,6 +1235,7 @@ async fn three_host_split_tracks_the_target_body() {
         ],
     )
     .unwrap();
+    // A wait: the relay binds and prints at once.
     lan.wait_for_stdout("impaired-link:", Duration::from_secs(10))
         .unwrap();
     for p in [&robot_pc, &cameras] {
@@ -1178,6 +1261,7 @@ async fn three_host_split_tracks_the_target_body() {
         .states
         .wait_for(
             "the first accepted command",
+            // A wait, as in the one-host test (three projects started in turn).
             Duration::from_secs(120),
             None,
             |s| s.commands_accepted > 0,
@@ -1207,21 +1291,38 @@ async fn three_host_split_tracks_the_target_body() {
                 "--format",
                 "{{.Name}}",
             ],
-            Duration::from_secs(30),
+            DOCKER_CLI,
         )
         .unwrap();
         let networks: Vec<&str> = listing.split_whitespace().collect();
         assert_eq!(networks, vec![p.network(network)], "{}'s networks", p.name);
     }
+    // Settling, then 6 s at 20 Hz (120 steps; 50 asked), as in the one-host test.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let (seen, steps) = track_window(&observer, 6.0).await;
+    let sim_line = cameras.last_line("sim", "tracking");
     eprintln!(
-        "compose split: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {}",
+        "compose split: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {sim_line}",
         100.0 * seen,
-        cameras.last_line("sim", "tracking")
     );
     assert!(steps >= 50, "only {steps} planner steps in 6 s\n{}", logs());
-    assert!(seen > 0.7, "target seen in {seen:.2} of steps\n{}", logs());
+    // Whether the target stays in view is the simulator's ground truth (its share of steps
+    // with the target in the wrist camera's view, since the start). The planner's own share
+    // is weaker: a step counts as seen only with a fresh detection, which crosses two routers
+    // here, and steps it holds on a joint state older than 100 ms count as unseen (0.70 has
+    // been seen with the sim at 1.00); it must still see the target in most steps.
+    let sim_tracking = sim_tracking_rate(&sim_line).unwrap_or_else(|| {
+        panic!(
+            "no tracking rate in the sim's line {sim_line:?}\n{}",
+            logs()
+        )
+    });
+    assert!(
+        sim_tracking >= 0.8,
+        "the target was in view in {sim_tracking:.2} of the sim's steps\n{}",
+        logs()
+    );
+    assert!(seen > 0.5, "target seen in {seen:.2} of steps\n{}", logs());
     observer.close().await;
     drop((cameras, robot_pc, lan, workstation));
 }

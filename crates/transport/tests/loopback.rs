@@ -23,6 +23,8 @@ async fn a_command_crosses_between_two_sessions() {
         connect: vec![endpoint],
         ..Default::default()
     };
+    // A timeout on each wait (a session opens and a sample crosses loopback in well under
+    // a second); 10 s means Zenoh is stuck.
     let wait = Duration::from_secs(10);
     let a = tokio::time::timeout(wait, hub.open(&DefaultEndpoints::default()))
         .await
@@ -41,6 +43,7 @@ async fn a_command_crosses_between_two_sessions() {
     let received = tokio::time::timeout(wait, async {
         loop {
             publisher.put(command.encode()).await.unwrap();
+            // Re-publishes every 100 ms until the route exists: a retry period, not a bound.
             if let Ok(Ok(sample)) =
                 tokio::time::timeout(Duration::from_millis(100), subscriber.recv_async()).await
             {

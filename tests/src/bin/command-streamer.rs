@@ -52,6 +52,7 @@ async fn main() -> anyhow::Result<()> {
         .declare_subscriber(keys.robot_state(&args.robot_id)?)
         .await
         .map_err(|e| anyhow!("{e}"))?;
+    // A timeout (as the tests' WAIT): the bridge publishes a state every 4 ms once it is up.
     let first = tokio::time::timeout(Duration::from_secs(15), async {
         loop {
             let sample = states.recv_async().await.map_err(|e| anyhow!("{e}"))?;

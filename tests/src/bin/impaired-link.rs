@@ -77,6 +77,7 @@ fn relay(client: TcpStream, upstream: &str, delay: Arc<AtomicU64>) -> anyhow::Re
         .with_context(|| format!("resolving {upstream}"))?
         .next()
         .ok_or_else(|| anyhow!("{upstream} has no address"))?;
+    // A timeout on a connect inside the test's own network: 3 s means the far side is gone.
     let server = TcpStream::connect_timeout(&address, Duration::from_secs(3))
         .with_context(|| format!("connecting to {upstream}"))?;
     for s in [&client, &server] {
