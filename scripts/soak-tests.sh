@@ -6,6 +6,8 @@
 #
 #   N              how many runs [5]
 #   --cold         start from an empty cargo target directory (a new machine's first build)
+#                  and an empty reachability-map cache (SIGHTLINE_REACH_CACHE in --out,
+#                  kept for the later runs, as a machine keeps its cache)
 #   --keep-images  do not remove Sightline's images before the first run (by default the
 #                  first run starts with none, as on a new machine; the compose tests then
 #                  build them)
@@ -33,7 +35,7 @@ while [ $# -gt 0 ]; do
     --keep-images) keep_images=1; shift ;;
     --target-dir) target_dir="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
-    -h|--help) sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,22p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     [0-9]*) runs="$1"; shift ;;
     *) echo "soak-tests.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -50,8 +52,10 @@ if [ -n "$(git -C "$repo" status --porcelain --untracked-files=no)" ]; then
 fi
 
 if [ "$cold" = 1 ]; then
-  echo "soak: emptying $target_dir (cold build)"
+  echo "soak: emptying $target_dir (cold build) and using an empty reachability-map cache"
   rm -rf "$target_dir"
+  mkdir -p "$out/reach-cache"
+  export SIGHTLINE_REACH_CACHE="$out/reach-cache"
 fi
 if [ "$keep_images" = 0 ] && command -v docker >/dev/null; then
   images=$(docker images --format '{{.Repository}}:{{.Tag}}' | grep '^sightline/' || true)
