@@ -49,7 +49,7 @@ def parse(lines):
         m = RUNNING.match(line)
         if m:
             source, path = m.group(1), m.group(2)
-            if source.startswith("src/") and path is not None:
+            if source in ("src/lib.rs", "src/main.rs") and path is not None:
                 package = Path(path).name.rsplit("-", 1)[0]
             name = binary_name(source, path, package)
             current = {"name": name, "result": None, "failures": []}
