@@ -235,9 +235,9 @@ fn assert_no_jump(states: &[sightline_system_tests::Received<JointState>]) {
 async fn the_closed_loop_tracks_the_target() {
     let _machine = MACHINE.lock().await;
     let mut run = Loop::start("tracks", "s1-0", 10.0, &[]).await.unwrap();
-    // A timeout on the sim node's exit: its scenario lasts 10 s of wall time, and startup
-    // (the planner loads its reach map) 5-40 s loaded.
-    let report = run.sim_report(Duration::from_secs(120)).unwrap(); // a timeout, as above
+    // A timeout on the sim node's exit: its scenario lasts 10 s of wall time, and the start
+    // of five processes up to the first command 5-40 s loaded.
+    let report = run.sim_report(Duration::from_secs(120)).unwrap();
     let tracking = rate(&report, "tracking_rate").unwrap();
     let commands = run.commands.len();
     eprintln!("closed loop, 10 s, no obstacles: tracking {tracking:.3}, {commands} commands");
@@ -305,7 +305,7 @@ async fn killing_one_camera_leaves_the_loop_running_on_the_other() {
         "no command after the camera died: {}",
         run.planner_tail()
     );
-    let report = run.sim_report(Duration::from_secs(120)).unwrap();
+    let report = run.sim_report(Duration::from_secs(120)).unwrap(); // a timeout, as above
     eprintln!(
         "after losing the external camera: tracking {}",
         rate(&report, "tracking_rate").unwrap()
@@ -359,7 +359,7 @@ async fn a_killed_planner_stops_the_bridge_and_a_restarted_one_resumes_without_a
     run.states
         .wait_for(
             "the arm running again",
-            // A wait: the new planner loads its reach map and fuses frames first.
+            // A wait: the new planner opens its session and fuses frames first (1-10 s).
             Duration::from_secs(60),
             Some(restarted),
             |s| s.mode == BridgeMode::Running,

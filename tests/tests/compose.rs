@@ -488,7 +488,7 @@ impl Observer {
                 "the arm running again",
                 BridgeMode::Running,
                 undone,
-                // A wait: after a restart the planner needs its reach map and first frames
+                // A wait: after a restart the planner needs its session and first frames
                 // (3-15 s loaded); after a reconnect Zenoh re-routes within seconds.
                 Duration::from_secs(60),
             )
@@ -728,8 +728,8 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         .states
         .wait_for(
             "the first accepted command",
-            // A wait (printed as the cold start, 5-40 s loaded, most of it the planner
-            // loading its reach map and the first frames), not a measurement.
+            // A wait (printed as the cold start, 5-40 s loaded: eight containers starting,
+            // the cameras' first frames), not a measurement.
             Duration::from_secs(120),
             None,
             |s| s.commands_accepted > 0,
