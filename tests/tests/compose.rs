@@ -627,6 +627,31 @@ fn docker_event_ns(filters: &[&str], since_ns: i64) -> Option<i64> {
     None
 }
 
+/// Asserts that the target stays in view. That is the simulator's ground truth (its share
+/// of steps with the target in the wrist camera's view since the start), which must be at
+/// least 0.8. The planner's own share, `seen`, is weaker: a step counts as seen only with a
+/// fresh detection, and the steps it holds on a joint state older than 100 ms count as
+/// unseen. On a loaded machine it has measured 0.68–0.70 with the sim at 0.92–1.00, so it
+/// must only be more than half.
+fn assert_tracks(what: &str, seen: f64, sim_line: &str, logs: &dyn Fn() -> String) {
+    let sim_tracking = sim_tracking_rate(sim_line).unwrap_or_else(|| {
+        panic!(
+            "{what}: no tracking rate in the sim's line {sim_line:?}\n{}",
+            logs()
+        )
+    });
+    assert!(
+        sim_tracking >= 0.8,
+        "{what}: the target was in view in {sim_tracking:.2} of the sim's steps\n{}",
+        logs()
+    );
+    assert!(
+        seen > 0.5,
+        "{what}: the planner saw the target in {seen:.2} of its steps\n{}",
+        logs()
+    );
+}
+
 /// "… | tracking 0.94 | …" (the sim node's status line) → 0.94.
 fn sim_tracking_rate(line: &str) -> Option<f64> {
     let rest = &line[line.find("| tracking ")? + "| tracking ".len()..];
@@ -748,21 +773,17 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     tokio::time::sleep(Duration::from_secs(3)).await;
     // 6 s at 20 Hz is 120 steps; 50 allows the planner to miss more than half its periods.
     let (seen, steps) = track_window(o, 6.0).await;
+    let sim_line = host.project.last_line("sim", "tracking");
     eprintln!(
-        "compose: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {}",
+        "compose: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {sim_line}",
         100.0 * seen,
-        host.project.last_line("sim", "tracking")
     );
     assert!(
         steps >= 50,
         "only {steps} planner steps in 6 s\n{}",
         host.logs()
     );
-    assert!(
-        seen > 0.7,
-        "target seen in {seen:.2} of steps\n{}",
-        host.logs()
-    );
+    assert_tracks("one host", seen, &sim_line, &|| host.logs());
 
     // Fault 1: docker kill the planner, while the arm runs.
     // The stop is timed on the bridge's own stamps from its last accepted command
@@ -1297,7 +1318,9 @@ async fn three_host_split_tracks_the_target_body() {
         let networks: Vec<&str> = listing.split_whitespace().collect();
         assert_eq!(networks, vec![p.network(network)], "{}'s networks", p.name);
     }
-    // Settling, then 6 s at 20 Hz (120 steps; 50 asked), as in the one-host test.
+    // Settling, then 6 s at 20 Hz (120 steps). 30 asked: three projects and the relay share
+    // the two cores with the test, and 42 steps have been measured with the load average at
+    // 5 (83 at 2); the one-host test asks 50.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let (seen, steps) = track_window(&observer, 6.0).await;
     let sim_line = cameras.last_line("sim", "tracking");
@@ -1305,24 +1328,8 @@ async fn three_host_split_tracks_the_target_body() {
         "compose split: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {sim_line}",
         100.0 * seen,
     );
-    assert!(steps >= 50, "only {steps} planner steps in 6 s\n{}", logs());
-    // Whether the target stays in view is the simulator's ground truth (its share of steps
-    // with the target in the wrist camera's view, since the start). The planner's own share
-    // is weaker: a step counts as seen only with a fresh detection, which crosses two routers
-    // here, and steps it holds on a joint state older than 100 ms count as unseen (0.70 has
-    // been seen with the sim at 1.00); it must still see the target in most steps.
-    let sim_tracking = sim_tracking_rate(&sim_line).unwrap_or_else(|| {
-        panic!(
-            "no tracking rate in the sim's line {sim_line:?}\n{}",
-            logs()
-        )
-    });
-    assert!(
-        sim_tracking >= 0.8,
-        "the target was in view in {sim_tracking:.2} of the sim's steps\n{}",
-        logs()
-    );
-    assert!(seen > 0.5, "target seen in {seen:.2} of steps\n{}", logs());
+    assert!(steps >= 30, "only {steps} planner steps in 6 s\n{}", logs());
+    assert_tracks("split", seen, &sim_line, &logs);
     observer.close().await;
     drop((cameras, robot_pc, lan, workstation));
 }
