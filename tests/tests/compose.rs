@@ -434,6 +434,25 @@ struct Observer {
 }
 
 impl Observer {
+    /// Times the stop that ended in `stopped` on the bridge's stamps and checks it against
+    /// the deployment's limits (`StopTiming::check`); an error if the recording cannot tell.
+    fn check_stop(
+        &self,
+        what: &str,
+        stopped: &JointState,
+        issued_ns: i64,
+        gone_ns: Option<i64>,
+    ) -> anyhow::Result<()> {
+        StopTiming::of(&self.states.snapshot(), stopped)?.check(
+            what,
+            stopped,
+            &compose_bridge_config(),
+            Some(issued_ns),
+            gone_ns,
+        );
+        Ok(())
+    }
+
     async fn connect(
         endpoint: &str,
         prefix: &str,
@@ -809,15 +828,13 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         .await
         .unwrap_or_else(|e| fail(e));
     let died_ns = docker_event_ns(&[&format!("container={planner}"), "event=die"], killed_ns);
-    StopTiming::of(&o.states.snapshot(), &stopped.message)
-        .unwrap_or_else(|e| fail(e))
-        .check(
-            "compose fault: planner killed",
-            &stopped.message,
-            &compose_bridge_config(),
-            Some(killed_ns),
-            died_ns,
-        );
+    o.check_stop(
+        "compose fault: planner killed",
+        &stopped.message,
+        killed_ns,
+        died_ns,
+    )
+    .unwrap_or_else(|e| fail(e));
     host.project.start("planner").unwrap_or_else(|e| fail(e));
     let restarted = Instant::now();
     o.resumes_without_jump("planner restarted (docker start)", killed, restarted)
@@ -923,15 +940,13 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         ],
         cut_ns,
     );
-    StopTiming::of(&o.states.snapshot(), &stopped.message)
-        .unwrap_or_else(|e| fail(e))
-        .check(
-            "compose fault: network disconnected",
-            &stopped.message,
-            &compose_bridge_config(),
-            Some(cut_ns),
-            cut_seen_ns,
-        );
+    o.check_stop(
+        "compose fault: network disconnected",
+        &stopped.message,
+        cut_ns,
+        cut_seen_ns,
+    )
+    .unwrap_or_else(|e| fail(e));
     // Two seconds of states in which the arm must stay stopped: a window, not a bound.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let held = o.states_between(stopped.at, Instant::now());
