@@ -48,6 +48,9 @@ pub struct Counters {
     pub frames_without_info: u64,
     pub stale_frames: u64,
     pub clock_corrected_frames: u64,
+    /// Frames replaced by their camera's next one before the control loop took them: the
+    /// loop had no time to fuse them (it fuses what fits before the next step).
+    pub superseded_frames: u64,
 }
 
 #[derive(Debug, Default)]
@@ -55,6 +58,9 @@ pub struct CameraInputs {
     pub mount: Option<CameraMount>,
     pub frame: Option<DepthFrame>,
     pub frame_fresh: bool,
+    /// How many times the control loop has taken this camera's frames: the camera taken
+    /// least often goes first when not every fresh frame fits before the next step.
+    pub frames_taken: u64,
     pub detection: Option<MarkerDetections>,
     pub detection_fresh: bool,
     pub clock: ClockEstimate,
@@ -147,6 +153,9 @@ impl Inputs {
             DepthFrame::decode(bytes).inspect_err(|_| self.counters.malformed_depth += 1)?;
         let camera = self.cameras.entry(frame.camera_id.clone()).or_default();
         camera.clock.observe(frame.header.stamp_ns, received_ns);
+        if camera.frame_fresh {
+            self.counters.superseded_frames += 1;
+        }
         camera.frame = Some(frame);
         camera.frame_fresh = true;
         Ok(())
@@ -227,19 +236,28 @@ impl Inputs {
         self.cameras.values().any(|c| c.frame_fresh)
     }
 
-    /// Takes every camera's fresh frame whose mount is known, with its stamp on our clock
-    /// (and whether that needed a correction). A fresh frame from a camera without a mount
-    /// is dropped, counted, and its camera named in the second list.
-    pub fn take_frames(&mut self, max_ahead_ns: i64) -> (Vec<TakenFrame>, Vec<String>) {
+    /// Takes the fresh frames of at most `limit` cameras whose mount is known, the camera
+    /// taken least often first, each with its stamp on our clock (and whether that needed a
+    /// correction). A fresh frame from a camera without a mount is dropped, counted, and its
+    /// camera named in the second list.
+    pub fn take_frames(
+        &mut self,
+        max_ahead_ns: i64,
+        limit: usize,
+    ) -> (Vec<TakenFrame>, Vec<String>) {
         let mut frames = Vec::new();
         let mut without_info = Vec::new();
-        let ids: Vec<String> = self
+        let mut ids: Vec<(u64, String)> = self
             .cameras
             .iter()
             .filter(|(_, c)| c.frame_fresh && c.frame.is_some())
-            .map(|(id, _)| id.clone())
+            .map(|(id, c)| (c.frames_taken, id.clone()))
             .collect();
-        for id in ids {
+        ids.sort();
+        for (_, id) in ids {
+            if frames.len() >= limit {
+                break;
+            }
             let stamp = self.cameras[&id].frame.as_ref().map(|f| f.header.stamp_ns);
             let Some(stamp) = stamp else { continue };
             let (stamp_ns, corrected) = self.corrected_stamp(&id, stamp, max_ahead_ns);
@@ -247,6 +265,7 @@ impl Inputs {
                 continue;
             };
             camera.frame_fresh = false;
+            camera.frames_taken += 1;
             match (camera.mount.clone(), camera.frame.clone()) {
                 (Some(mount), Some(frame)) => {
                     if corrected {
@@ -405,7 +424,7 @@ mod tests {
             .unwrap();
         assert!(inputs.any_frame_fresh());
         // No mount yet: dropped, counted, named.
-        let (taken, without) = inputs.take_frames(20_000_000);
+        let (taken, without) = inputs.take_frames(20_000_000, usize::MAX);
         assert!(taken.is_empty());
         assert_eq!(without, vec!["wrist".to_owned()]);
         assert_eq!(inputs.counters.frames_without_info, 1);
@@ -414,13 +433,45 @@ mod tests {
         inputs
             .on_depth(&frame.encode(), frame.header.stamp_ns)
             .unwrap();
-        let (taken, without) = inputs.take_frames(20_000_000);
+        let (taken, without) = inputs.take_frames(20_000_000, usize::MAX);
         assert_eq!(taken.len(), 1);
         assert!(without.is_empty());
         assert_eq!(taken[0].stamp_ns, frame.header.stamp_ns);
         assert!(!taken[0].corrected);
         // Taken: not taken again.
-        assert!(inputs.take_frames(20_000_000).0.is_empty());
+        assert!(inputs.take_frames(20_000_000, usize::MAX).0.is_empty());
+    }
+
+    #[test]
+    fn a_limited_take_serves_the_camera_taken_least_and_a_frame_left_is_superseded() {
+        let mut inputs = Inputs::new(names());
+        let mut frame = golden::depth_frame();
+        for id in ["wrist", "external"] {
+            let mut info = golden::camera_info();
+            info.camera_id = id.into();
+            inputs.on_camera_info(&info.encode()).unwrap();
+        }
+        let send = |inputs: &mut Inputs, frame: &mut DepthFrame, id: &str| {
+            frame.camera_id = id.into();
+            frame.header.stamp_ns += 1_000_000;
+            inputs
+                .on_depth(&frame.encode(), frame.header.stamp_ns)
+                .unwrap();
+        };
+        send(&mut inputs, &mut frame, "wrist");
+        send(&mut inputs, &mut frame, "external");
+        let first = inputs.take_frames(20_000_000, 1).0;
+        assert_eq!(first.len(), 1);
+        // The other camera's frame waits, and its next frame replaces it unfused.
+        send(&mut inputs, &mut frame, "wrist");
+        send(&mut inputs, &mut frame, "external");
+        assert_eq!(inputs.counters.superseded_frames, 1);
+        // Both are fresh now; the one not taken before goes first.
+        let second = inputs.take_frames(20_000_000, 1).0;
+        assert_eq!(second.len(), 1);
+        assert_ne!(second[0].frame.camera_id, first[0].frame.camera_id);
+        assert_eq!(inputs.take_frames(20_000_000, usize::MAX).0.len(), 1);
+        assert!(!inputs.any_frame_fresh());
     }
 
     #[test]

@@ -530,6 +530,13 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     // step plan on a map a whole period older, since the cameras' frames keep their phase.
     let mut since_step = MapUpdate::default();
     let mut newest_fused_stamp = 0i64;
+    // What fusing one frame costs (a moving average of the measured times), so that the loop
+    // fuses only what fits before the next step. On a loaded machine a frame can take longer
+    // than a period: fusing every fresh frame first would then halve the step rate and let the
+    // joint state age past the bridge's watchdog. At least one frame is fused per step, so
+    // the map still follows the cameras; the frames left are replaced by their cameras' next
+    // ones and counted (`superseded_frames`).
+    let mut fusion_cost = FusionCost::default();
 
     // When the next step is due: on the clock, or (frame trigger) half a period after the
     // last one once a frame has been fused since, and a period after it at the latest.
@@ -548,10 +555,17 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 .lock()
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
             let wait = due_at.saturating_duration_since(Instant::now());
+            let fused_since_step = since_step.frames_fused > 0;
+            let fit =
+                |now: Instant| fusion_cost.frames_that_fit(now, due_at, period, fused_since_step);
             let (mut g, _) = new_frame
-                .wait_timeout_while(guard, wait, |g| !g.any_frame_fresh())
+                .wait_timeout_while(guard, wait, |g| {
+                    !(g.any_frame_fresh() && fit(Instant::now()) > 0)
+                })
                 .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
-            let frames = g.any_frame_fresh().then(|| g.take_frames(max_ahead_ns));
+            let limit = fit(Instant::now());
+            let frames =
+                (g.any_frame_fresh() && limit > 0).then(|| g.take_frames(max_ahead_ns, limit));
             (
                 std::mem::take(&mut g.new_states),
                 g.latest_state.clone(),
@@ -600,7 +614,10 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                 usable.push(depth_input(taken.stamp_ns, &taken.frame, &taken.mount));
             }
             if !usable.is_empty() {
-                match planner.integrate(&usable) {
+                let fusing = Instant::now();
+                let fused = planner.integrate(&usable);
+                fusion_cost.observe(fusing.elapsed(), usable.len());
+                match fused {
                     Ok(update) => {
                         for (camera, why) in &update.rejected_frames {
                             if warn.ready("rejected frame") {
@@ -612,6 +629,7 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
                         });
                         for frame in fused {
                             newest_fused_stamp = newest_fused_stamp.max(frame.stamp_ns);
+                            summary.fused_from(frame.camera_id);
                         }
                         since_step.merge(update);
                     }
@@ -636,6 +654,18 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
             }
         }
         last_step = now_instant;
+        // The joint states again: a fusion above can take tens of milliseconds on a loaded
+        // machine, and the step must plan from (and judge the age of) the newest state, not
+        // the one taken before the fusion.
+        let latest = {
+            let mut g = inputs
+                .lock()
+                .map_err(|_| runtime_error(anyhow::anyhow!("inputs poisoned")))?;
+            for state in std::mem::take(&mut g.new_states) {
+                planner.record_joint_state(state.received_ns, &state.positions);
+            }
+            g.latest_state.clone().or(latest)
+        };
         let now = now_ns();
         let update = std::mem::take(&mut since_step);
 
@@ -757,6 +787,50 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     Ok(())
 }
 
+/// A moving average of what fusing one depth frame takes, and how many frames fit before a
+/// step.
+#[derive(Debug, Default, Clone, Copy)]
+struct FusionCost {
+    /// Seconds per frame; zero until the first fusion (everything fits).
+    per_frame_s: f64,
+}
+
+impl FusionCost {
+    /// The weight of the newest measurement.
+    const WEIGHT: f64 = 0.2;
+
+    fn observe(&mut self, took: Duration, frames: usize) {
+        if frames == 0 {
+            return;
+        }
+        let sample = took.as_secs_f64() / frames as f64;
+        self.per_frame_s = if self.per_frame_s == 0.0 {
+            sample
+        } else {
+            (1.0 - Self::WEIGHT) * self.per_frame_s + Self::WEIGHT * sample
+        };
+    }
+
+    /// How many frames to fuse at `now` with the next step due at `due_at`: those that end
+    /// by then, a step being allowed to slip a quarter of a period for them; and at least
+    /// one when none has been fused since the last step.
+    fn frames_that_fit(
+        &self,
+        now: Instant,
+        due_at: Instant,
+        period: Duration,
+        fused_since_step: bool,
+    ) -> usize {
+        let budget_s = ((due_at + period / 4).saturating_duration_since(now)).as_secs_f64();
+        let fit = if self.per_frame_s > 0.0 {
+            (budget_s / self.per_frame_s).floor().min(usize::MAX as f64) as usize
+        } else {
+            usize::MAX
+        };
+        if fused_since_step { fit } else { fit.max(1) }
+    }
+}
+
 /// Where the arm comes to rest braking at each joint's acceleration limit from `q` at
 /// `qd` (inside the position limits), at zero velocity.
 fn hold_command(q: &[f64], qd: &[f64], limits: &[JointLimit]) -> (Vec<f64>, Vec<f64>) {
@@ -787,6 +861,8 @@ struct Summary {
     /// Sightings the target gate turned away.
     rejected: u64,
     frames: u64,
+    /// Frames fused per camera.
+    by_camera: std::collections::BTreeMap<String, u64>,
     total_us: Vec<f64>,
 }
 
@@ -800,6 +876,10 @@ impl Summary {
         self.frames += out.frames_fused as u64;
         self.total_us.push(out.timings.total_us);
     }
+
+    fn fused_from(&mut self, camera: &str) {
+        *self.by_camera.entry(camera.to_owned()).or_default() += 1;
+    }
 }
 
 impl std::fmt::Display for Summary {
@@ -807,15 +887,25 @@ impl std::fmt::Display for Summary {
         let mut t = self.total_us.clone();
         t.sort_by(f64::total_cmp);
         let median = t.get(t.len() / 2).copied().unwrap_or(0.0);
+        let by_camera: Vec<String> = self
+            .by_camera
+            .iter()
+            .map(|(camera, n)| format!("{camera} {n}"))
+            .collect();
         write!(
             f,
-            "{} steps: {} moves, {} IK failures, target seen {} ({} sightings rejected), {} frames fused, step median {:.1} ms",
+            "{} steps: {} moves, {} IK failures, target seen {} ({} sightings rejected), {} frames fused ({}), step median {:.1} ms",
             self.steps,
             self.moves,
             self.ik_failures,
             self.seen,
             self.rejected,
             self.frames,
+            if by_camera.is_empty() {
+                "none".to_owned()
+            } else {
+                by_camera.join(", ")
+            },
             median / 1000.0
         )
     }
@@ -836,6 +926,31 @@ mod tests {
             velocity: 2.0,
             acceleration,
         }
+    }
+
+    /// Frames are fused as long as they end a quarter period after the step is due at the
+    /// latest, and one is always fused after a step, however slow fusion has become.
+    #[test]
+    fn fusion_takes_what_fits_before_the_step_and_at_least_one_per_step() {
+        let period = Duration::from_millis(50);
+        let now = Instant::now();
+        let due = now + Duration::from_millis(30);
+        let mut cost = FusionCost::default();
+        assert_eq!(cost.frames_that_fit(now, due, period, true), usize::MAX);
+        cost.observe(Duration::from_millis(20), 2);
+        // 30 ms to the step + 12.5 ms slip = 42.5 ms: four 10 ms frames.
+        assert_eq!(cost.frames_that_fit(now, due, period, true), 4);
+        for _ in 0..50 {
+            cost.observe(Duration::from_millis(80), 1);
+        }
+        assert!((cost.per_frame_s - 0.080).abs() < 1e-3, "{cost:?}");
+        assert_eq!(cost.frames_that_fit(now, due, period, true), 0);
+        assert_eq!(cost.frames_that_fit(now, due, period, false), 1);
+        // A step already late: nothing fits but the one owed.
+        let late = now - Duration::from_millis(40);
+        assert_eq!(cost.frames_that_fit(now, late, period, true), 0);
+        cost.observe(Duration::ZERO, 0);
+        assert!((cost.per_frame_s - 0.080).abs() < 1e-3);
     }
 
     /// A hold brakes to rest where v²/2a ends, in the direction of motion, inside the limits.

@@ -104,6 +104,23 @@ pub fn small_scenario(dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
+/// The frames fused per camera in one of the planner's status lines
+/// ("… 198 frames fused (external 99, wrist 99), step median …"); `None` for another line.
+/// A camera is named only when at least one of its frames was fused in the line's window.
+pub fn fused_by_camera(line: &str) -> Option<std::collections::BTreeMap<String, u64>> {
+    let start = line.find("frames fused (")? + "frames fused (".len();
+    let list = &line[start..start + line[start..].find(')')?];
+    if list == "none" {
+        return Some(Default::default());
+    }
+    list.split(", ")
+        .map(|entry| {
+            let (camera, n) = entry.rsplit_once(' ')?;
+            Some((camera.to_owned(), n.parse().ok()?))
+        })
+        .collect()
+}
+
 /// A key prefix no other test uses, so parallel tests never see each other's traffic.
 pub fn unique_prefix(test: &str) -> String {
     static NEXT: AtomicU64 = AtomicU64::new(0);
@@ -497,5 +514,27 @@ impl<T: WireMessage + Clone + Send + Sync + 'static> Recorder<T> {
         })
         .await?;
         Ok(found)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_planners_status_line_gives_the_frames_fused_per_camera() {
+        let line = "planner_1 | INFO planner_service::service: 100 steps: 90 moves, 4 IK failures, \
+                    target seen 99 (0 sightings rejected), 198 frames fused (external 99, wrist 98), \
+                    step median 0.6 ms; dropped inputs: Counters { .. }";
+        let fused = fused_by_camera(line).unwrap();
+        assert_eq!(fused.get("external"), Some(&99));
+        assert_eq!(fused.get("wrist"), Some(&98));
+        assert_eq!(fused.len(), 2);
+        assert_eq!(
+            fused_by_camera("0 frames fused (none), step median 0.0 ms"),
+            Some(Default::default())
+        );
+        assert_eq!(fused_by_camera("camera `wrist`: mount known"), None);
+        assert_eq!(fused_by_camera("3 frames fused (wrist x)"), None);
     }
 }

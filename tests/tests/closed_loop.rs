@@ -18,7 +18,8 @@ use anyhow::{Context, anyhow, ensure};
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
 use sightline_system_tests::stop::default_bridge_config;
 use sightline_system_tests::{
-    Hub, Recorder, Service, StopTiming, WAIT, scratch_dir, small_scenario, unique_prefix, within,
+    Hub, Recorder, Service, StopTiming, WAIT, fused_by_camera, scratch_dir, small_scenario,
+    unique_prefix, within,
 };
 use sightline_transport::now_ns;
 
@@ -164,6 +165,31 @@ impl Loop {
             .map_err(|e| anyhow!("{e}\nplanner: {}", self.planner_tail()))
     }
 
+    /// Waits for a status line of the planner's that counts frames fused from both cameras
+    /// (a step's `frames_fused` cannot tell: on a loaded machine the planner fuses only what
+    /// fits before its next step, so two in one step need not happen).
+    async fn wait_fusing_both(&self, timeout: Duration) -> anyhow::Result<()> {
+        let planner = self.planner.as_ref().context("no planner")?;
+        within(
+            "a planner status line fusing both cameras",
+            timeout,
+            async {
+                loop {
+                    let both = planner.stderr().iter().any(|line| {
+                        fused_by_camera(line)
+                            .is_some_and(|f| f.contains_key("wrist") && f.contains_key("external"))
+                    });
+                    if both {
+                        return;
+                    }
+                    tokio::time::sleep(Duration::from_millis(200)).await; // polling
+                }
+            },
+        )
+        .await
+        .map_err(|e| anyhow!("{e}\nplanner: {}", self.planner_tail()))
+    }
+
     fn planner_tail(&self) -> String {
         self.planner
             .as_ref()
@@ -258,7 +284,7 @@ async fn killing_one_camera_leaves_the_loop_running_on_the_other() {
     let _machine = MACHINE.lock().await;
     let mut run = Loop::start("one-camera", "s1-0", 12.0, &[]).await.unwrap();
     // A wait for both cameras' frames to be fused (5-40 s loaded, as above).
-    run.wait_fusing(2, Duration::from_secs(60)).await.unwrap();
+    run.wait_fusing_both(Duration::from_secs(60)).await.unwrap();
     // SIGKILL the external camera (the second one started).
     run.cameras[1].kill().unwrap();
     let killed = Instant::now();

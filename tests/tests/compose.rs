@@ -26,7 +26,8 @@ use anyhow::{Context, bail, ensure};
 use robot_bridge::BridgeConfig;
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
 use sightline_system_tests::{
-    Received, Recorder, StopTiming, scratch_dir, small_scenario, target_dir, unique_prefix, within,
+    Received, Recorder, StopTiming, fused_by_camera, scratch_dir, small_scenario, target_dir,
+    unique_prefix, within,
 };
 use sightline_transport::zenoh::Session;
 use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs, now_ns};
@@ -646,6 +647,39 @@ fn docker_event_ns(filters: &[&str], since_ns: i64) -> Option<i64> {
     None
 }
 
+/// Waits until a status line of the planner's, after the `skip` first ones printed from
+/// now, counts frames fused from both cameras. (A planner step's `frames_fused` cannot tell:
+/// on a loaded machine the planner fuses only what fits before its next step, one frame at
+/// least, so two in one step need not happen.)
+async fn wait_fusing(
+    project: &Project,
+    what: &str,
+    skip: usize,
+    timeout: Duration,
+) -> anyhow::Result<()> {
+    let pattern = "frames fused (";
+    let started = Instant::now();
+    let mut last = project.last_line("planner", pattern);
+    let mut new_lines = 0;
+    loop {
+        let line = project.last_line("planner", pattern);
+        if line != last {
+            new_lines += 1;
+            last = line;
+            let fused = fused_by_camera(&last).unwrap_or_default();
+            if new_lines > skip && ["wrist", "external"].iter().all(|c| fused.contains_key(*c)) {
+                return Ok(());
+            }
+        }
+        if started.elapsed() > timeout {
+            bail!(
+                "{what}: no planner status line fusing both cameras within {timeout:?}; the last: {last}"
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await; // polling the logs
+    }
+}
+
 /// Asserts that the target stays in view. That is the simulator's ground truth (its share
 /// of steps with the target in the wrist camera's view since the start), which must be at
 /// least 0.8. The planner's own share, `seen`, is weaker: a step counts as seen only with a
@@ -841,16 +875,16 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         .await
         .unwrap_or_else(|e| fail(e));
 
-    // Fault 2: docker kill the external camera.
-    o.statuses
-        .wait_for(
-            "two frames fused",
-            Duration::from_secs(30), // a wait: the restarted planner fuses both cameras within ~5 s
-            Some(restarted),
-            |s| s.frames_fused >= 2,
-        )
-        .await
-        .unwrap_or_else(|e| fail(e));
+    // Fault 2: docker kill the external camera, once the restarted planner fuses both.
+    // A wait: the restarted planner's first status line, 5 s after its start.
+    wait_fusing(
+        &host.project,
+        "the restarted planner",
+        0,
+        Duration::from_secs(30),
+    )
+    .await
+    .unwrap_or_else(|e| fail(e));
     host.project
         .kill("camera-external")
         .unwrap_or_else(|e| fail(e));
@@ -897,15 +931,16 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         .start("camera-external")
         .unwrap_or_else(|e| fail(e));
     let camera_back = Instant::now();
-    o.statuses
-        .wait_for(
-            "two frames fused again",
-            Duration::from_secs(30), // a wait: a restarted camera publishes within ~5 s
-            Some(camera_back),
-            |s| s.frames_fused >= 2,
-        )
-        .await
-        .unwrap_or_else(|e| fail(e));
+    // A wait: the planner's second status line after the restart (its first may count
+    // frames from before the kill), 5-10 s.
+    wait_fusing(
+        &host.project,
+        "the restarted camera",
+        1,
+        Duration::from_secs(40),
+    )
+    .await
+    .unwrap_or_else(|e| fail(e));
     eprintln!(
         "compose fault: external camera restarted: fused again after {:.1} s",
         camera_back.elapsed().as_secs_f64()
