@@ -190,8 +190,19 @@ impl StopTiming {
 /// system tests start it.
 pub fn default_bridge_config() -> BridgeConfig {
     let settings = robot_bridge::Settings::defaults().expect("the embedded settings");
-    let model = robot_bridge::bridge::load_model(&settings, "defaults").expect("the shipped iiwa");
-    BridgeConfig::from_settings(&settings, &model, "defaults").expect("a config")
+    bridge_config(&settings, "defaults").expect("the embedded settings' config")
+}
+
+/// The bridge's limits under the settings file at `path` (a deployment's `bridge.toml`).
+pub fn bridge_config_from_file(path: &std::path::Path) -> anyhow::Result<BridgeConfig> {
+    let settings = robot_bridge::Settings::from_file(path)?;
+    bridge_config(&settings, &path.display().to_string())
+}
+
+/// The limits the bridge derives from `settings` and the robot model they name.
+fn bridge_config(settings: &robot_bridge::Settings, origin: &str) -> anyhow::Result<BridgeConfig> {
+    let model = robot_bridge::bridge::load_model(settings, origin)?;
+    Ok(BridgeConfig::from_settings(settings, &model, origin)?)
 }
 
 /// "watchdog: no valid command for A ms (last seq N); stopped within B ms" → (A, B).

@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail, ensure};
 use robot_bridge::BridgeConfig;
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
+use sightline_system_tests::stop::bridge_config_from_file;
 use sightline_system_tests::{
     Received, Recorder, StopTiming, fused_by_camera, scratch_dir, small_scenario, target_dir,
     unique_prefix, within,
@@ -616,11 +617,7 @@ fn stale_accepts(states: &[Received<JointState>], commands: &[Received<JointComm
 
 /// The bridge's limits as the deployment's settings (`compose/config/bridge.toml`) resolve them.
 fn compose_bridge_config() -> BridgeConfig {
-    let path = compose_dir().join("config/bridge.toml");
-    let settings = robot_bridge::Settings::from_file(&path).unwrap();
-    let origin = path.display().to_string();
-    let model = robot_bridge::bridge::load_model(&settings, &origin).unwrap();
-    BridgeConfig::from_settings(&settings, &model, &origin).unwrap()
+    bridge_config_from_file(&compose_dir().join("config/bridge.toml")).unwrap()
 }
 
 /// When Docker reported the first event matching `filters` (`docker events --filter`) from
