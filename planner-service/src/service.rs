@@ -2,8 +2,10 @@
 //!
 //! Zenoh callbacks decode and store what arrives ([`Inputs`]); the control loop runs on
 //! its own thread. Between steps it fuses each new depth frame into the map as it arrives
-//! ([`Planner::integrate`]); at each step it takes the newest joint state and target
-//! sighting, plans ([`Planner::step`], with no frames left to fuse), and publishes a
+//! ([`Planner::integrate`]), as many as fit before the next step and one at least per step
+//! (a frame left is replaced by its camera's next one and counted); at each step it takes
+//! the newest joint state and target sighting, plans ([`Planner::step`], with no frames left
+//! to fuse), and publishes a
 //! `JointCommand` (real-time priority, express, dropped on congestion) and a
 //! `PlannerStatus`. The lock-step evaluation calls the same two functions in one step.
 
