@@ -186,6 +186,47 @@ impl StopTiming {
     }
 }
 
+/// Asserts that no joint moved faster than its speed limit between consecutive states, on
+/// the bridge's controller time: the ticks between them (`header.seq`) times the tick period.
+/// The wall stamps are taken when a state is published, and the tick loop catches up missed
+/// ticks in a burst, so a few ticks' motion can carry stamps a millisecond apart; an observer
+/// that misses states only widens a pair. 2% and 1 mrad of slack for rounding. The reported
+/// velocities must stay within the limits too. Pairs across a restart of the bridge (its
+/// numbering starts again) are skipped.
+pub fn assert_no_jump(what: &str, states: &[Received<JointState>], config: &BridgeConfig) {
+    for pair in states.windows(2) {
+        let (a, b) = (&pair[0].message, &pair[1].message);
+        if b.header.seq <= a.header.seq {
+            continue;
+        }
+        let dt_s = (b.header.seq - a.header.seq) as f64 * config.tick_s;
+        for (joint, ((qa, qb), limit)) in a
+            .positions
+            .iter()
+            .zip(&b.positions)
+            .zip(&config.limits)
+            .enumerate()
+        {
+            let step = (qb - qa).abs();
+            assert!(
+                step <= 1.02 * limit.velocity * dt_s + 1e-3,
+                "{what}: joint {joint} moved {step:.4} rad in {} ticks ({:.0} ms; limit {:.2} rad/s); stamps {:.1} ms apart",
+                b.header.seq - a.header.seq,
+                dt_s * 1e3,
+                limit.velocity,
+                (b.header.stamp_ns - a.header.stamp_ns) as f64 * 1e-6
+            );
+        }
+        for (joint, (v, limit)) in b.velocities.iter().zip(&config.limits).enumerate() {
+            assert!(
+                v.abs() <= limit.velocity * 1.001,
+                "{what}: joint {joint} reported {v:.3} rad/s, over its limit {:.2}",
+                limit.velocity
+            );
+        }
+    }
+}
+
 /// The bridge's limits under its embedded default settings (the shipped iiwa), as the
 /// system tests start it.
 pub fn default_bridge_config() -> BridgeConfig {

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, ensure};
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
-use sightline_system_tests::stop::default_bridge_config;
+use sightline_system_tests::stop::{assert_no_jump, default_bridge_config};
 use sightline_system_tests::{
     Hub, Recorder, Service, StopTiming, WAIT, fused_by_camera, scratch_dir, small_scenario,
     unique_prefix, within,
@@ -228,35 +228,6 @@ fn rate(report: &serde_json::Value, key: &str) -> anyhow::Result<f64> {
         .ok_or_else(|| anyhow!("the sim node's report has no metrics.{key}: {report}"))
 }
 
-/// Joint positions between consecutive states never jump: each step is within what the
-/// joint's speed limit allows over the states' stamps, plus 10 mrad for the stamps' jitter
-/// (a state is stamped when published, not when its tick ran); and the reported velocities
-/// stay within the limits.
-fn assert_no_jump(states: &[sightline_system_tests::Received<JointState>]) {
-    let model = sightline_robot::iiwa14::model().unwrap();
-    let limits: Vec<f64> = model.joint_limits().iter().map(|l| l.velocity).collect();
-    for pair in states.windows(2) {
-        let (a, b) = (&pair[0].message, &pair[1].message);
-        let dt_s = (b.header.stamp_ns - a.header.stamp_ns).max(0) as f64 * 1e-9;
-        for (i, (qa, qb)) in a.positions.iter().zip(&b.positions).enumerate() {
-            let step = (qb - qa).abs();
-            assert!(
-                step <= limits[i] * dt_s + 0.01,
-                "joint {i} jumped {step:.4} rad in {:.1} ms (limit {:.2} rad/s)",
-                dt_s * 1e3,
-                limits[i]
-            );
-        }
-        for (i, v) in b.velocities.iter().enumerate() {
-            assert!(
-                v.abs() <= limits[i] * 1.001,
-                "joint {i} reported {v:.3} rad/s, over its limit {:.2}",
-                limits[i]
-            );
-        }
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_closed_loop_tracks_the_target() {
     let _machine = MACHINE.lock().await;
@@ -276,7 +247,11 @@ async fn the_closed_loop_tracks_the_target() {
         tracking > 0.8,
         "tracking rate {tracking} over 10 s (want > 0.8): {report}"
     );
-    assert_no_jump(&run.states.snapshot());
+    assert_no_jump(
+        "closed loop",
+        &run.states.snapshot(),
+        &default_bridge_config(),
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -395,7 +370,11 @@ async fn a_killed_planner_stops_the_bridge_and_a_restarted_one_resumes_without_a
         .unwrap();
     // Two seconds of motion to judge for jumps: a window, not a bound.
     tokio::time::sleep(Duration::from_secs(2)).await;
-    assert_no_jump(&run.states.snapshot());
+    assert_no_jump(
+        "closed loop",
+        &run.states.snapshot(),
+        &default_bridge_config(),
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail, ensure};
 use robot_bridge::BridgeConfig;
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus};
-use sightline_system_tests::stop::bridge_config_from_file;
+use sightline_system_tests::stop::{assert_no_jump, bridge_config_from_file};
 use sightline_system_tests::{
     Received, Recorder, StopTiming, fused_by_camera, scratch_dir, small_scenario, target_dir,
     unique_prefix, within,
@@ -520,7 +520,11 @@ impl Observer {
         );
         // One more second of states to judge, measured on the bridge's stamps.
         tokio::time::sleep(Duration::from_secs(1)).await;
-        assert_no_jump(what, &self.states_between(fault, Instant::now()));
+        assert_no_jump(
+            what,
+            &self.states_between(fault, Instant::now()),
+            &compose_bridge_config(),
+        );
         Ok(())
     }
 
@@ -564,32 +568,6 @@ async fn track_window(observer: &Observer, seconds: f64) -> (f64, usize) {
     let steps = observer.steps(from, Instant::now());
     let seen = steps.iter().filter(|s| s.message.target_seen).count();
     (seen as f64 / steps.len().max(1) as f64, steps.len())
-}
-
-/// Joint positions never jump: over every span of at least 20 ms between two states, no
-/// joint moves faster than 3 rad/s (the iiwa's fastest bridge limit is 2.24 rad/s). The
-/// span keeps the stamps' jitter on a loaded machine out of the speed; a jump to a stale or
-/// far pose (0.05 rad at once) still shows.
-fn assert_no_jump(what: &str, states: &[Received<JointState>]) {
-    const SPAN_NS: i64 = 20_000_000;
-    for (i, a) in states.iter().enumerate() {
-        let Some(b) = states[i..]
-            .iter()
-            .find(|b| b.message.header.stamp_ns - a.message.header.stamp_ns >= SPAN_NS)
-        else {
-            break;
-        };
-        let (a, b) = (&a.message, &b.message);
-        let dt_s = (b.header.stamp_ns - a.header.stamp_ns) as f64 * 1e-9;
-        for (joint, (qa, qb)) in a.positions.iter().zip(&b.positions).enumerate() {
-            let speed = (qb - qa).abs() / dt_s;
-            assert!(
-                speed <= 3.0,
-                "{what}: joint {joint} moved at {speed:.2} rad/s over {:.0} ms",
-                dt_s * 1e3
-            );
-        }
-    }
 }
 
 /// Commands the bridge accepted after their `valid_until`: for each state that first
@@ -1069,7 +1047,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         host.logs()
     );
     assert!(!states.is_empty(), "no joint state during the impairment");
-    assert_no_jump("slow link", &states);
+    assert_no_jump("slow link", &states, &compose_bridge_config());
     let resumed = o
         .wait_mode(
             "the arm running after the link healed",
