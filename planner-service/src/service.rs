@@ -825,7 +825,7 @@ impl FusionCost {
     ) -> usize {
         let budget_s = ((due_at + period / 4).saturating_duration_since(now)).as_secs_f64();
         let fit = if self.per_frame_s > 0.0 {
-            (budget_s / self.per_frame_s).floor().min(usize::MAX as f64) as usize
+            (budget_s / self.per_frame_s).floor() as usize
         } else {
             usize::MAX
         };
@@ -862,8 +862,7 @@ struct Summary {
     seen: u64,
     /// Sightings the target gate turned away.
     rejected: u64,
-    frames: u64,
-    /// Frames fused per camera.
+    /// Frames fused per camera (their sum is the line's total).
     by_camera: std::collections::BTreeMap<String, u64>,
     total_us: Vec<f64>,
 }
@@ -875,7 +874,6 @@ impl Summary {
         self.ik_failures += u64::from(matches!(out.ik, StepIkOutcome::Ran(o) if !o.is_ok()));
         self.seen += u64::from(out.target_seen);
         self.rejected += u64::from(out.target_rejected.is_some());
-        self.frames += out.frames_fused as u64;
         self.total_us.push(out.timings.total_us);
     }
 
@@ -902,7 +900,7 @@ impl std::fmt::Display for Summary {
             self.ik_failures,
             self.seen,
             self.rejected,
-            self.frames,
+            self.by_camera.values().sum::<u64>(),
             if by_camera.is_empty() {
                 "none".to_owned()
             } else {

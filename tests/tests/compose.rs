@@ -448,7 +448,7 @@ impl Observer {
         StopTiming::of(&self.states.snapshot(), stopped)?.check(
             what,
             stopped,
-            &compose_bridge_config(),
+            compose_bridge_config(),
             Some(issued_ns),
             gone_ns,
         );
@@ -523,7 +523,7 @@ impl Observer {
         assert_no_jump(
             what,
             &self.states_between(fault, Instant::now()),
-            &compose_bridge_config(),
+            compose_bridge_config(),
         );
         Ok(())
     }
@@ -594,8 +594,10 @@ fn stale_accepts(states: &[Received<JointState>], commands: &[Received<JointComm
 }
 
 /// The bridge's limits as the deployment's settings (`compose/config/bridge.toml`) resolve them.
-fn compose_bridge_config() -> BridgeConfig {
-    bridge_config_from_file(&compose_dir().join("config/bridge.toml")).unwrap()
+fn compose_bridge_config() -> &'static BridgeConfig {
+    static CONFIG: OnceLock<BridgeConfig> = OnceLock::new();
+    CONFIG
+        .get_or_init(|| bridge_config_from_file(&compose_dir().join("config/bridge.toml")).unwrap())
 }
 
 /// When Docker reported the first event matching `filters` (`docker events --filter`) from
@@ -1047,7 +1049,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
         host.logs()
     );
     assert!(!states.is_empty(), "no joint state during the impairment");
-    assert_no_jump("slow link", &states, &compose_bridge_config());
+    assert_no_jump("slow link", &states, compose_bridge_config());
     let resumed = o
         .wait_mode(
             "the arm running after the link healed",
