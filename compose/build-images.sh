@@ -2,9 +2,9 @@
 # Builds every Sightline container image without a base image or a registry.
 #
 # For each image it lays out a root filesystem holding the service's binary, the
-# `sightline-probe` tool (router, health check, status observer), the shared libraries
-# `ldd` names (with the dynamic loader), a few /etc files and an unprivileged user, tars
-# it and loads it with `docker import`, setting the entrypoint, user and environment.
+# `sightline-probe` tool (crate probe/: router, health check, status observer), the shared
+# libraries `ldd` names (with the dynamic loader), a few /etc files and an unprivileged user,
+# tars it and loads it with `docker import`, setting the entrypoint, user and environment.
 # Nothing is pulled; nothing is compiled here.
 #
 #   compose/build-images.sh [--profile release|dev] [--tag TAG] [--bin-dir DIR] [--keep-debug]

@@ -3,8 +3,14 @@
 
 ARCHITECTURE.md holds a fenced block tagged `deps`: one line per workspace crate,
 `crate: allowed, internal, deps`. Every workspace crate must be listed, and each crate's
-normal and build dependencies on other workspace crates must be among its allowed ones.
+normal and build dependencies on other workspace crates must be among its allowed ones. A
+name ending in `?` is allowed only as an optional dependency (behind a feature).
 Dev-dependencies (tests, benches) are exempt.
+
+Then the rules that must hold whatever the block says, on the resolved dependency graph
+(`cargo tree`, so transitive dependencies and features count):
+- the robot bridge reaches neither the planner nor perception;
+- edge-camera built for a real camera (`--no-default-features`) reaches no simulator code.
 """
 import json
 import re
@@ -36,8 +42,27 @@ for package in meta["packages"]:
         continue
     for dep in package["dependencies"]:
         if dep["name"] in members and dep.get("kind") in (None, "build"):
-            if dep["name"] not in allowed[name]:
-                errors.append(f"{name} depends on {dep['name']}, which ARCHITECTURE.md does not allow")
+            if dep["name"] in allowed[name]:
+                continue
+            if dep["name"] + "?" in allowed[name]:
+                if not dep.get("optional"):
+                    errors.append(f"{name} depends on {dep['name']}, which ARCHITECTURE.md allows only as an optional dependency")
+                continue
+            errors.append(f"{name} depends on {dep['name']}, which ARCHITECTURE.md does not allow")
+def reached(package, *flags):
+    """The workspace crates `package` reaches through normal and build dependencies."""
+    out = subprocess.check_output(
+        ["cargo", "tree", "-p", package, "-e", "normal,build", "--prefix", "none",
+         "--format", "{p}", "--offline", *flags], cwd=root, text=True)
+    return {line.split()[0] for line in out.splitlines() if line.strip()} & members
+
+
+for package, flags, forbidden in [
+    ("robot-bridge", [], {"sightline-planner", "sightline-perception"}),
+    ("edge-camera", ["--no-default-features"], {"sightline-sim"}),
+]:
+    for crate in sorted(reached(package, *flags) & forbidden):
+        errors.append(f"{package} {' '.join(flags)} reaches {crate}: forbidden")
 for name in allowed:
     if name not in members:
         errors.append(f"ARCHITECTURE.md lists {name}, which is not a workspace crate")

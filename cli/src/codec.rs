@@ -114,8 +114,7 @@ fn read_depth_png(path: &Path) -> anyhow::Result<(u32, u32, Vec<u16>)> {
 }
 
 fn median_s(times: &mut [f64]) -> f64 {
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    sightline_robot::stats::quantile_of(times, 0.5)
 }
 
 fn bench(args: BenchArgs) -> Result<(), CliError> {

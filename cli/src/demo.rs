@@ -166,7 +166,7 @@ impl Process {
 
     /// Resident and peak resident memory (MB), while it runs.
     fn memory_mb(&self) -> Option<(f64, f64)> {
-        edge_camera::status::process_memory_mb(self.child.id())
+        sightline_transport::process::memory_mb(Some(self.child.id()))
     }
 
     /// SIGTERM, then up to `grace` for a clean exit, then SIGKILL.

@@ -13,6 +13,7 @@ mod demo;
 mod detect;
 mod eval;
 mod exit;
+mod model_args;
 mod reach;
 mod robot;
 mod robot_ik;

@@ -29,7 +29,7 @@ use sightline_reach::{
 use sightline_robot::{CollisionRequirement, RobotModel};
 
 use crate::exit::CliError;
-use crate::robot::ModelArgs;
+use crate::model_args::ModelArgs;
 
 /// `sightline reachability ...`
 #[derive(Debug, clap::Args)]

@@ -9,15 +9,14 @@
 //! key follows: `"links":[{"name":N,"position":[..],"quaternion_xyzw":[..]},..]`, every model
 //! link (the chain base to tip, then the links fixed to it) in the same frame.
 
-use std::path::PathBuf;
-
 use anyhow::anyhow;
 use clap::Subcommand;
 use nalgebra::Isometry3;
 use serde::Serialize;
-use sightline_robot::{CollisionRequirement, LoadOptions, RobotConfig, RobotModel, ShapeSource};
+use sightline_robot::{CollisionRequirement, RobotModel, ShapeSource};
 
 use crate::exit::CliError;
+use crate::model_args::ModelArgs;
 
 /// `sightline robot ...`
 #[derive(Debug, clap::Args)]
@@ -35,55 +34,6 @@ pub enum RobotCommand {
     Fk(FkArgs),
     /// Run the TRAC-IK benchmark: solve N random reachable poses from random starts.
     Ik(crate::robot_ik::IkArgs),
-}
-
-/// Which robot and chain: shared by every `robot` subcommand.
-#[derive(Debug, Clone, clap::Args)]
-pub struct ModelArgs {
-    /// The URDF file.
-    #[arg(long, value_name = "FILE")]
-    pub urdf: PathBuf,
-    /// The chain's base link (default: the URDF's root link).
-    #[arg(long, value_name = "LINK")]
-    pub base_link: Option<String>,
-    /// The chain's tip link (default: the one link farthest down the tree from the base).
-    #[arg(long, value_name = "LINK")]
-    pub tip_link: Option<String>,
-    /// A folder searched first for `package://NAME/...` meshes (repeatable). The URDF's
-    /// folder and its parents and ROS_PACKAGE_PATH are searched after.
-    #[arg(long = "package-path", value_name = "DIR")]
-    pub package_path: Vec<PathBuf>,
-    /// Robot configuration TOML (acceleration limits, collision overrides, ignored pairs).
-    /// Default: the `.toml` file of the same name beside the URDF, if there is one.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-}
-
-impl ModelArgs {
-    /// The configuration file in use, if any.
-    pub fn config_path(&self) -> Option<PathBuf> {
-        self.config.clone().or_else(|| {
-            let beside = self.urdf.with_extension("toml");
-            beside.is_file().then_some(beside)
-        })
-    }
-
-    /// Loads the model; every load error is bad input (exit 2).
-    pub fn load(&self, collision: CollisionRequirement) -> Result<RobotModel, CliError> {
-        let config = match self.config_path() {
-            Some(path) => RobotConfig::from_file(&path).map_err(CliError::usage)?,
-            None => RobotConfig::default(),
-        };
-        let options = LoadOptions {
-            base_link: self.base_link.clone(),
-            tip_link: self.tip_link.clone(),
-            package_paths: self.package_path.clone(),
-            config,
-            collision,
-            ..LoadOptions::default()
-        };
-        RobotModel::load(&self.urdf, &options).map_err(CliError::usage)
-    }
 }
 
 #[derive(Debug, clap::Args)]

@@ -10,7 +10,7 @@ use sightline_ik::{RestartIk, RestartIkConfig, protocol};
 use sightline_robot::CollisionRequirement;
 
 use crate::exit::CliError;
-use crate::robot::ModelArgs;
+use crate::model_args::ModelArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct IkArgs {

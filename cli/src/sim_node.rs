@@ -16,8 +16,6 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use anyhow::{Context, anyhow};
-use edge_camera::status::resident_memory_mb;
-use edge_camera::wire::{WORLD_FRAME, world_state_from_world};
 use serde::Serialize;
 use sightline_eval::quantile;
 use sightline_schemas::keys::Role;
@@ -25,6 +23,8 @@ use sightline_schemas::{Header, Keys, WireMessage};
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation, World};
 use sightline_transport::zenoh::qos::Priority;
 use sightline_transport::{ZenohArgs, now_ns, stream_publisher};
+use sightline_wire::WORLD_FRAME;
+use sightline_wire::sim::world_state_from_world;
 
 use crate::exit::CliError;
 use score::{LiveScorer, LiveView, Score};
@@ -341,7 +341,7 @@ async fn serve(
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let step_s = file.timing.step_s;
     let substep_s = step_s / f64::from(file.timing.substeps.max(1));
-    let shutdown = edge_camera::agent::shutdown_signal();
+    let shutdown = sightline_transport::process::shutdown_signal();
     tokio::pin!(shutdown);
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -398,7 +398,7 @@ async fn serve(
         );
         tokio::select! {
             _ = ticker.tick() => {}
-            () = &mut shutdown => { interrupted = true; break; }
+            _ = &mut shutdown => { interrupted = true; break; }
         }
     }
     let waited_s = waiting_since.elapsed().as_secs_f64();
@@ -443,7 +443,7 @@ async fn serve(
         }
         tokio::select! {
             _ = ticker.tick() => {}
-            () = &mut shutdown => interrupted = true,
+            _ = &mut shutdown => interrupted = true,
         }
     }
     status.finish();
@@ -470,7 +470,7 @@ async fn serve(
         interrupted,
         world_states_published: published,
         publish_errors,
-        peak_rss_mb: resident_memory_mb().map(|(_, peak)| peak),
+        peak_rss_mb: sightline_transport::process::memory_mb(None).map(|(_, peak)| peak),
         tick_us_median: quantile(&tick_us, 0.5),
         tick_us_p99: quantile(&tick_us, 0.99),
         score,

@@ -18,17 +18,16 @@ use std::time::{Duration, Instant};
 
 use edge_camera::inputs::{Inputs, SharedInputs};
 use edge_camera::settings::Settings;
-use edge_camera::wire::{
-    WORLD_FRAME, codec_from_wire, intrinsics_from_wire, world_state_from_world,
-};
 use sightline_perception::{DepthCodec, DepthDecoder};
 use sightline_schemas::{BridgeMode, DepthFrame, Header, JointState, WireMessage};
 use sightline_sim::{
-    ArmCommand, Case, IkOutcome, ScenarioFile, SimOptions, Simulation, StepReport,
+    ArmCommand, Case, IkOutcomeKind, ScenarioFile, SimOptions, Simulation, StepReport,
 };
 use sightline_transport::zenoh::Wait;
 use sightline_transport::zenoh::qos::Priority;
 use sightline_transport::{DefaultEndpoints, ZenohArgs, stream_publisher};
+use sightline_wire::sim::world_state_from_world;
+use sightline_wire::{WORLD_FRAME, codec_from_wire, intrinsics_from_wire};
 
 fn free_endpoint() -> String {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -39,10 +38,7 @@ struct Stats(Vec<f64>);
 
 impl Stats {
     fn quantile(&self, q: f64) -> f64 {
-        let mut v = self.0.clone();
-        v.sort_by(f64::total_cmp);
-        let i = ((v.len() as f64 - 1.0) * q).round() as usize;
-        v[i.min(v.len() - 1)]
+        sightline_robot::stats::quantile_of(&self.0, q)
     }
 
     fn row(&self, what: &str) {
@@ -214,7 +210,7 @@ fn main() {
             sim.apply(
                 &ArmCommand::Hold,
                 StepReport {
-                    ik: IkOutcome::NotRun,
+                    ik: IkOutcomeKind::NotRun,
                     terms: None,
                 },
             )

@@ -13,17 +13,19 @@ use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
 use sightline_schemas::keys::Role;
-use sightline_schemas::{KeyError, WireMessage};
+use sightline_schemas::{CameraInfo, KeyError, Keys, WireMessage};
+use sightline_transport::process::{Shutdown, Throttle, memory_mb};
+use sightline_transport::zenoh::pubsub::{Publisher, Subscriber};
 use sightline_transport::zenoh::qos::Priority;
-use sightline_transport::zenoh::{self, Wait};
+use sightline_transport::zenoh::query::Queryable;
+use sightline_transport::zenoh::{Session, Wait};
 use sightline_transport::{DefaultEndpoints, TransportError, ZenohArgs, now_ns, stream_publisher};
 use tracing::{info, warn};
 
-use crate::camera::{Camera, CameraCounters};
+use crate::camera::{Camera, CameraCounters, FrameOutput};
 use crate::inputs::{InputCounters, Inputs, SharedInputs};
 use crate::settings::{Settings, SettingsError};
-use crate::source::Skip;
-use crate::status::{Throttle, resident_memory_mb};
+use crate::skip::Skip;
 
 /// Why the agent could not run.
 #[derive(Debug, thiserror::Error)]
@@ -82,22 +84,6 @@ fn declare_error(what: &'static str, key: &str, e: impl std::fmt::Display) -> Ag
     }
 }
 
-/// Completes on SIGINT or SIGTERM (or, where SIGTERM cannot be watched, on SIGINT alone).
-pub async fn shutdown_signal() {
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut signal) => {
-                signal.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        () = terminate => {}
-    }
-}
-
 /// The built-in endpoints of a camera (and of the sim node): connect to the local hub
 /// ([`DefaultEndpoints::spoke`]) and also listen on an ephemeral loopback port. Peers that
 /// connect to a peer hub reach the hub but not each other unless they can mesh: the hub
@@ -109,55 +95,48 @@ pub fn default_endpoints() -> DefaultEndpoints {
     endpoints
 }
 
-/// Runs `camera` with `settings` over a Zenoh session from `zenoh` (default:
-/// [`default_endpoints`]) until `shutdown` completes or a non-looping recording ends.
-pub async fn run(
+/// Subscribes a simulated camera to the world and the arm (a recording needs neither).
+async fn subscribe_inputs(
+    session: &Session,
+    keys: &Keys,
     settings: &Settings,
-    camera: Camera,
-    zenoh: &ZenohArgs,
-    shutdown: impl Future<Output = ()>,
-) -> Result<RunSummary, AgentError> {
-    let keys = settings.keys()?;
-    let id = camera.camera_id().to_owned();
-    let session = zenoh.open(&default_endpoints()).await?;
-    let joint_names = camera.joint_names();
-    let inputs = Arc::new(SharedInputs::new(Inputs::new(
-        joint_names.clone().unwrap_or_default(),
-    )));
-    // A simulated camera listens to the world and the arm; a recording needs nothing.
+    inputs: &Arc<SharedInputs>,
+) -> Result<Vec<Subscriber<()>>, AgentError> {
+    let world_key = keys.world_state();
+    let state_key = keys.robot_state(&settings.source.sim.robot_id)?;
     let mut subscribers = Vec::new();
-    if joint_names.is_some() {
-        let world_key = keys.world_state();
-        let state_key = keys.robot_state(&settings.source.sim.robot_id)?;
-        for (key, is_world) in [(world_key, true), (state_key, false)] {
-            let inputs = Arc::clone(&inputs);
-            let subscriber = session
-                .declare_subscriber(key.clone())
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let mut inputs = inputs.lock();
-                    // A bad buffer is counted in the inputs and reported by the loop.
-                    let _ = if is_world {
-                        inputs.on_world_state(&bytes, now_ns())
-                    } else {
-                        inputs.on_joint_state(&bytes, now_ns())
-                    };
-                })
-                .await
-                .map_err(|e| declare_error("a subscriber", &key, e))?;
-            subscribers.push(subscriber);
-        }
+    for (key, is_world) in [(world_key, true), (state_key, false)] {
+        let inputs = Arc::clone(inputs);
+        let subscriber = session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let mut inputs = inputs.lock();
+                // A bad buffer is counted in the inputs and reported by the loop.
+                let _ = if is_world {
+                    inputs.on_world_state(&bytes, now_ns())
+                } else {
+                    inputs.on_joint_state(&bytes, now_ns())
+                };
+            })
+            .await
+            .map_err(|e| declare_error("a subscriber", &key, e))?;
+        subscribers.push(subscriber);
     }
-    let depth_key = keys.camera_depth(&id)?;
-    let markers_key = keys.camera_markers(&id)?;
-    let info_key = keys.camera_info(&id)?;
-    let depth = stream_publisher(&session, depth_key, Priority::Data).await?;
-    let markers = stream_publisher(&session, markers_key, Priority::DataHigh).await?;
-    let template = camera.camera_info(0, 0);
-    let offset_ns = settings.clock_offset_ms.saturating_mul(1_000_000);
+    Ok(subscribers)
+}
+
+/// Answers `CameraInfo` queries on `info_key`, stamped now (plus the settings' clock
+/// offset).
+async fn declare_camera_info(
+    session: &Session,
+    info_key: String,
+    template: CameraInfo,
+    offset_ns: i64,
+) -> Result<Queryable<()>, AgentError> {
     let reply_key = info_key.clone();
     let queries = std::sync::atomic::AtomicU64::new(0);
-    let queryable = session
+    session
         .declare_queryable(info_key.clone())
         .callback(move |query| {
             let mut info = template.clone();
@@ -168,7 +147,39 @@ pub async fn run(
             }
         })
         .await
-        .map_err(|e| declare_error("the camera info queryable", &info_key, e))?;
+        .map_err(|e| declare_error("the camera info queryable", &info_key, e))
+}
+
+/// Runs `camera` with `settings` over a Zenoh session from `zenoh` (default:
+/// [`default_endpoints`]) until `shutdown` completes or a non-looping recording ends.
+pub async fn run(
+    settings: &Settings,
+    camera: Camera,
+    zenoh: &ZenohArgs,
+    shutdown: impl Future<Output = Shutdown>,
+) -> Result<RunSummary, AgentError> {
+    let keys = settings.keys()?;
+    let id = camera.camera_id().to_owned();
+    let session = zenoh.open(&default_endpoints()).await?;
+    let joint_names = camera.joint_names();
+    let inputs = Arc::new(SharedInputs::new(Inputs::new(
+        joint_names.clone().unwrap_or_default(),
+    )));
+    let subscribers = if joint_names.is_some() {
+        subscribe_inputs(&session, &keys, settings, &inputs).await?
+    } else {
+        Vec::new()
+    };
+    let depth = stream_publisher(&session, keys.camera_depth(&id)?, Priority::Data).await?;
+    let markers = stream_publisher(&session, keys.camera_markers(&id)?, Priority::DataHigh).await?;
+    let offset_ns = settings.clock_offset_ms.saturating_mul(1_000_000);
+    let queryable = declare_camera_info(
+        &session,
+        keys.camera_info(&id)?,
+        camera.camera_info(0, 0),
+        offset_ns,
+    )
+    .await?;
     let alive_key = keys.alive(Role::Camera, &id)?;
     let token = session
         .liveliness()
@@ -206,7 +217,7 @@ pub async fn run(
     });
     let joined = tokio::select! {
         joined = &mut capture => joined,
-        () = shutdown => {
+        _ = shutdown => {
             // The loop may already be gone (it ended on its own): then nobody listens.
             let _ = stop_tx.send(());
             capture.await
@@ -235,65 +246,79 @@ struct LoopOptions {
     status_every: Option<Duration>,
 }
 
-/// Ticks at the camera's rate until told to stop (or a recording ends).
-fn capture_loop(
-    mut camera: Camera,
-    inputs: &SharedInputs,
-    depth: &zenoh::pubsub::Publisher<'static>,
-    markers: &zenoh::pubsub::Publisher<'static>,
-    options: LoopOptions,
-    stop: &mpsc::Receiver<()>,
-) -> (CameraCounters, u64, EndReason) {
-    let id = camera.camera_id().to_owned();
-    let mut skips = Throttle::new(Duration::from_secs(5));
-    let mut drops = Throttle::new(Duration::from_secs(1));
-    let mut put_errors = Throttle::new(Duration::from_secs(5));
-    let mut publish_errors = 0u64;
-    let mut skipping = false;
-    let mut dropped_seen = 0u64;
-    let started = Instant::now();
-    let mut last_status = (started, 0u64);
-    let mut next = Instant::now();
-    let ended_by = loop {
-        let now = Instant::now();
-        match camera.tick(inputs, now_ns()) {
-            Ok(frame) => {
-                if skipping {
-                    info!("camera {id}: publishing again");
-                    skipping = false;
-                    skips.reset();
-                }
-                if let Some(m) = frame.markers
-                    && let Err(e) = markers.put(m).wait()
-                {
-                    publish_errors += 1;
-                    if put_errors.allow("put", now).is_some() {
-                        warn!("camera {id}: publishing detections: {e}");
-                    }
-                }
-                if let Err(e) = depth.put(frame.depth).wait() {
-                    publish_errors += 1;
-                    if put_errors.allow("put", now).is_some() {
-                        warn!("camera {id}: publishing depth: {e}");
-                    }
-                }
-            }
-            Err(Skip::EndOfRecording) => {
-                info!("camera {id}: the recording ended; stopping");
-                break EndReason::EndOfRecording;
-            }
-            Err(skip) => {
-                skipping = true;
-                if let Some(held) = skips.allow(skip.kind(), now) {
-                    let more = if held > 0 {
-                        format!(" ({held} more ticks since the last report)")
-                    } else {
-                        String::new()
-                    };
-                    warn!("camera {id}: publishing nothing: {skip}{more}");
-                }
+/// What the capture loop says, and how often.
+struct Reporter {
+    id: String,
+    skips: Throttle,
+    drops: Throttle,
+    put_errors: Throttle,
+    publish_errors: u64,
+    skipping: bool,
+    dropped_seen: u64,
+    last_status: (Instant, u64),
+    status_every: Option<Duration>,
+}
+
+impl Reporter {
+    fn new(id: String, status_every: Option<Duration>) -> Self {
+        Self {
+            id,
+            skips: Throttle::new(Duration::from_secs(5)),
+            drops: Throttle::new(Duration::from_secs(1)),
+            put_errors: Throttle::new(Duration::from_secs(5)),
+            publish_errors: 0,
+            skipping: false,
+            dropped_seen: 0,
+            last_status: (Instant::now(), 0),
+            status_every,
+        }
+    }
+
+    /// Publishes a frame's buffers, counting and reporting failures.
+    fn publish(
+        &mut self,
+        frame: FrameOutput,
+        depth: &Publisher<'static>,
+        markers: &Publisher<'static>,
+        now: Instant,
+    ) {
+        let id = &self.id;
+        if self.skipping {
+            info!("camera {id}: publishing again");
+            self.skipping = false;
+            self.skips.reset();
+        }
+        if let Some(m) = frame.markers
+            && let Err(e) = markers.put(m).wait()
+        {
+            self.publish_errors += 1;
+            if self.put_errors.allow("put", now).is_some() {
+                warn!("camera {id}: publishing detections: {e}");
             }
         }
+        if let Err(e) = depth.put(frame.depth).wait() {
+            self.publish_errors += 1;
+            if self.put_errors.allow("put", now).is_some() {
+                warn!("camera {id}: publishing depth: {e}");
+            }
+        }
+    }
+
+    fn skipped(&mut self, skip: &Skip, now: Instant) {
+        self.skipping = true;
+        if let Some(held) = self.skips.allow(skip.kind(), now) {
+            let more = if held > 0 {
+                format!(" ({held} more ticks since the last report)")
+            } else {
+                String::new()
+            };
+            warn!("camera {}: publishing nothing: {skip}{more}", self.id);
+        }
+    }
+
+    /// Reports bad input buffers dropped since the last report, and the periodic status.
+    fn inputs_and_status(&mut self, camera: &Camera, inputs: &SharedInputs, now: Instant) {
+        let id = &self.id;
         let (dropped, last_error) = {
             let inputs = inputs.lock();
             (
@@ -301,21 +326,21 @@ fn capture_loop(
                 inputs.last_error().map(str::to_owned),
             )
         };
-        if dropped > dropped_seen && drops.allow("drop", now).is_some() {
+        if dropped > self.dropped_seen && self.drops.allow("drop", now).is_some() {
             warn!(
                 "camera {id}: dropped {} bad input buffers ({dropped} in all); last: {}",
-                dropped - dropped_seen,
+                dropped - self.dropped_seen,
                 last_error.unwrap_or_default()
             );
-            dropped_seen = dropped;
+            self.dropped_seen = dropped;
         }
-        if let Some(every) = options.status_every
-            && now.duration_since(last_status.0) >= every
+        if let Some(every) = self.status_every
+            && now.duration_since(self.last_status.0) >= every
         {
             let c = camera.counters();
-            let rate =
-                (c.frames - last_status.1) as f64 / now.duration_since(last_status.0).as_secs_f64();
-            let memory = resident_memory_mb()
+            let elapsed = now.duration_since(self.last_status.0).as_secs_f64();
+            let rate = (c.frames - self.last_status.1) as f64 / elapsed;
+            let memory = memory_mb(None)
                 .map(|(rss, peak)| format!("; rss {rss:.1} MB (peak {peak:.1} MB)"))
                 .unwrap_or_default();
             info!(
@@ -324,8 +349,33 @@ fn capture_loop(
                 c.skipped,
                 inputs.lock().counters()
             );
-            last_status = (now, c.frames);
+            self.last_status = (now, c.frames);
         }
+    }
+}
+
+/// Ticks at the camera's rate until told to stop (or a recording ends).
+fn capture_loop(
+    mut camera: Camera,
+    inputs: &SharedInputs,
+    depth: &Publisher<'static>,
+    markers: &Publisher<'static>,
+    options: LoopOptions,
+    stop: &mpsc::Receiver<()>,
+) -> (CameraCounters, u64, EndReason) {
+    let mut report = Reporter::new(camera.camera_id().to_owned(), options.status_every);
+    let mut next = Instant::now();
+    let ended_by = loop {
+        let now = Instant::now();
+        match camera.tick(inputs, now_ns()) {
+            Ok(frame) => report.publish(frame, depth, markers, now),
+            Err(Skip::EndOfRecording) => {
+                info!("camera {}: the recording ended; stopping", report.id);
+                break EndReason::EndOfRecording;
+            }
+            Err(skip) => report.skipped(&skip, now),
+        }
+        report.inputs_and_status(&camera, inputs, now);
         next += options.period;
         let now = Instant::now();
         if next < now {
@@ -337,5 +387,5 @@ fn capture_loop(
             Ok(()) | Err(RecvTimeoutError::Disconnected) => break EndReason::Shutdown,
         }
     };
-    (camera.counters(), publish_errors, ended_by)
+    (camera.counters(), report.publish_errors, ended_by)
 }

@@ -11,7 +11,7 @@ use sightline_schemas::{CameraInfo, DepthFrame, Header, WireMessage};
 use crate::inputs::SharedInputs;
 use crate::settings::Settings;
 use crate::source::{Capture, FrameSource, Skip};
-use crate::wire::{CameraDescription, codec_to_wire, intrinsics_to_wire, marker_detections};
+use sightline_wire::{CameraDescription, codec_to_wire, intrinsics_to_wire};
 
 /// Counts of what the camera did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -142,8 +142,7 @@ impl Camera {
         let Capture {
             stamp_ns,
             image,
-            detection,
-            target_edge_m,
+            markers,
             capture_us,
             detect_us,
         } = self.source.capture(inputs, now_ns)?;
@@ -164,17 +163,10 @@ impl Camera {
         timings.encode_us = (encoded - started).as_secs_f64() * 1e6;
         let header = Header::new(stamp_ns, self.seq, self.frame_id.clone());
         let description = self.source.description();
-        let markers = detection.as_ref().map(|detection| {
-            marker_detections(
-                header.clone(),
-                &self.camera_id,
-                detection,
-                &description.intrinsics,
-                target_edge_m,
-                detect_us as f32,
-            )
-        });
-        let found = detection.as_ref().map(|d| d.target_found);
+        let found = markers.as_ref().map(|m| m.camera_from_target.is_some());
+        let markers = markers
+            .as_ref()
+            .map(|m| m.to_message(header.clone(), &self.camera_id, detect_us as f32));
         let frame = DepthFrame {
             header,
             camera_id: self.camera_id.clone(),

@@ -7,8 +7,9 @@ use std::sync::{Mutex, MutexGuard};
 use sightline_perception::JointHistory;
 use sightline_schemas::{JointState, WireError, WireMessage, WorldState};
 
-use crate::source::Skip;
-use crate::wire::{JointMismatch, positions_in_order};
+use sightline_wire::{JointMismatch, joints_in_order};
+
+use crate::skip::Skip;
 
 /// Joint states kept for interpolation (about half a second at the bridge's 250 Hz).
 const JOINT_HISTORY: usize = 128;
@@ -158,7 +159,7 @@ impl Inputs {
                 return Err(self.note(e.into()));
             }
         };
-        let positions = match positions_in_order(&state, &self.joint_names) {
+        let positions = match joints_in_order(&state, &self.joint_names).map(|j| j.positions) {
             Ok(p) => p,
             Err(e) => {
                 self.counters.joints_mismatched += 1;

@@ -8,8 +8,10 @@
 //! - [`settings`]: the TOML settings (`config/default.toml`), validated, unknown keys refused.
 //! - [`inputs`]: the simulator's `WorldState` and the arm's `JointState`, decoded, counted,
 //!   kept fresh.
-//! - [`wire`]: between the simulator's types and the wire's (also used by the sim node).
-//! - [`status`]: rate-limited reporting and resident memory.
+//!
+//! Every conversion to and from the wire is `sightline-wire`'s. The simulated source is
+//! behind the default feature `sim`: `cargo build -p edge-camera --no-default-features`
+//! builds a camera for a real camera box (recorded or live sources) with no simulator code.
 //!
 //! Stamps: a simulated camera's frame carries the stamp of the `WorldState` it rendered, and
 //! renders the arm at that same instant (the joint states around it, interpolated); a
@@ -20,30 +22,35 @@ pub mod agent;
 pub mod camera;
 pub mod inputs;
 pub mod settings;
+pub mod skip;
 pub mod source;
-pub mod status;
-pub mod wire;
 
 pub use agent::{AgentError, EndReason, RunSummary, run};
 pub use camera::{Camera, CameraCounters, FrameOutput, FrameTimings};
 pub use inputs::{InputCounters, Inputs, SharedInputs};
 pub use settings::{AtEnd, MarkerMode, Settings, SettingsError, SourceKind};
-pub use source::{FrameSource, RecordedSource, SimSource, Skip};
-pub use wire::CameraDescription;
+pub use sightline_wire::CameraDescription;
+#[cfg(feature = "sim")]
+pub use source::SimSource;
+pub use source::{FrameSource, RecordedSource, Skip};
 
 use std::path::Path;
-
-use sightline_sim::ScenarioFile;
 
 /// Why a camera could not be built from its settings.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
     #[error(transparent)]
     Settings(#[from] SettingsError),
+    #[cfg(feature = "sim")]
     #[error(transparent)]
     Scenario(#[from] sightline_sim::ScenarioError),
+    #[cfg(feature = "sim")]
     #[error(transparent)]
     Sim(#[from] source::SimSourceError),
+    #[error(
+        "source.kind = \"sim\": this edge-camera was built without the simulator (cargo feature `sim`)"
+    )]
+    NoSimulator,
     #[error(transparent)]
     Recording(#[from] source::RecordingError),
     #[error(transparent)]
@@ -51,7 +58,12 @@ pub enum BuildError {
 }
 
 /// The scenario file the settings name (the embedded one when none).
-pub fn scenario_file(settings: &Settings) -> Result<ScenarioFile, sightline_sim::ScenarioError> {
+#[cfg(feature = "sim")]
+pub fn scenario_file(
+    settings: &Settings,
+) -> Result<sightline_sim::ScenarioFile, sightline_sim::ScenarioError> {
+    use sightline_sim::ScenarioFile;
+
     let path = &settings.source.sim.scenario;
     if path.as_os_str().is_empty() {
         Ok(ScenarioFile::paper())
@@ -65,9 +77,15 @@ pub fn scenario_file(settings: &Settings) -> Result<ScenarioFile, sightline_sim:
 pub fn build_camera(settings: &Settings, repo_root: &Path) -> Result<Camera, BuildError> {
     settings.validate()?;
     let source: Box<dyn FrameSource> = match settings.source.kind {
+        #[cfg(feature = "sim")]
         SourceKind::Sim => {
             let file = scenario_file(settings)?;
             Box::new(SimSource::new(&file, repo_root, settings)?)
+        }
+        #[cfg(not(feature = "sim"))]
+        SourceKind::Sim => {
+            let _ = repo_root;
+            return Err(BuildError::NoSimulator);
         }
         SourceKind::Recorded => {
             let r = &settings.source.recorded;

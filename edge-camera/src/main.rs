@@ -156,7 +156,7 @@ fn main() -> ExitCode {
         &settings,
         camera,
         &args.zenoh,
-        edge_camera::agent::shutdown_signal(),
+        sightline_transport::process::shutdown_signal(),
     ));
     match result {
         Ok(summary) => {

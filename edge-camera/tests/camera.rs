@@ -6,9 +6,6 @@
 
 use edge_camera::inputs::{Inputs, SharedInputs};
 use edge_camera::settings::{MarkerMode, Settings};
-use edge_camera::wire::{
-    WORLD_FRAME, codec_from_wire, intrinsics_from_wire, world_state_from_world,
-};
 use edge_camera::{Skip, build_camera};
 use sightline_perception::DepthCodec;
 use sightline_schemas::{
@@ -16,6 +13,8 @@ use sightline_schemas::{
     MountKind, WireMessage,
 };
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation};
+use sightline_wire::sim::world_state_from_world;
+use sightline_wire::{WORLD_FRAME, codec_from_wire, intrinsics_from_wire};
 
 const T0_NS: i64 = 1_700_000_000_000_000_000;
 

@@ -9,9 +9,9 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use edge_camera::inputs::{Inputs, SharedInputs};
 use edge_camera::settings::{AtEnd, Settings, SourceKind};
-use edge_camera::wire::{codec_from_wire, intrinsics_from_wire};
 use edge_camera::{Skip, build_camera};
 use sightline_schemas::{CameraInfo, DepthFrame, MountKind, WireMessage};
+use sightline_wire::{codec_from_wire, intrinsics_from_wire};
 
 const INFO: &str = r#"
 rate_hz = 15.0

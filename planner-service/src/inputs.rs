@@ -2,40 +2,14 @@
 //! camera's mount, the arm's joint states, and per-camera clock offsets. Zenoh callbacks
 //! write here; the control loop reads. Plain data, tested without a network.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
 
 use nalgebra::Isometry3;
-use sightline_planner::CameraMount;
+use sightline_planner::{CameraMount, ClockEstimate};
 use sightline_schemas::{
-    CameraInfo, DepthFrame, JointState, MarkerDetections, MarkerFamily, MountKind, WireMessage,
+    CameraInfo, DepthFrame, JointState, MarkerDetections, MarkerFamily, WireMessage,
 };
-
-/// Per-camera estimate of how far its clock runs ahead of ours.
-///
-/// Every frame gives `received − stamp` = latency − offset (offset: camera clock minus
-/// ours). Latency is never negative, so the smallest value over a window bounds the
-/// offset: when it is negative, the camera's clock is ahead by at least that much.
-#[derive(Debug, Clone, Default)]
-pub struct ClockEstimate {
-    window: VecDeque<i64>,
-}
-
-impl ClockEstimate {
-    const WINDOW: usize = 64;
-
-    pub fn observe(&mut self, stamp_ns: i64, received_ns: i64) {
-        if self.window.len() == Self::WINDOW {
-            self.window.pop_front();
-        }
-        self.window.push_back(received_ns - stamp_ns);
-    }
-
-    /// How far the camera's stamps run ahead of our clock (ns, ≥ 0), as far as the
-    /// evidence shows.
-    pub fn ahead_ns(&self) -> i64 {
-        self.window.iter().copied().min().map_or(0, |m| (-m).max(0))
-    }
-}
+use sightline_wire::{joints_in_order, mount_from_wire};
 
 /// Counts of what was refused, by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -119,19 +93,6 @@ pub struct Inputs {
     pub counters: Counters,
 }
 
-/// The planner's mount type for a camera's wire mount.
-pub fn mount_of(info: &CameraInfo) -> CameraMount {
-    match info.mount.kind {
-        MountKind::World => CameraMount::World {
-            world_from_camera: info.mount.parent_from_camera,
-        },
-        MountKind::RobotLink => CameraMount::RobotLink {
-            link: info.mount.parent_frame.clone(),
-            link_from_camera: info.mount.parent_from_camera,
-        },
-    }
-}
-
 impl Inputs {
     /// Inputs for a robot whose joints (in model order) are `joint_names`.
     pub fn new(joint_names: Vec<String>) -> Self {
@@ -183,7 +144,7 @@ impl Inputs {
     pub fn on_camera_info(&mut self, bytes: &[u8]) -> Result<String, sightline_schemas::WireError> {
         let info = CameraInfo::decode(bytes).inspect_err(|_| self.counters.malformed_info += 1)?;
         let camera = self.cameras.entry(info.camera_id.clone()).or_default();
-        camera.mount = Some(mount_of(&info));
+        camera.mount = Some(mount_from_wire(&info.mount));
         Ok(info.camera_id)
     }
 
@@ -194,23 +155,10 @@ impl Inputs {
             self.counters.malformed_state += 1;
             e.to_string()
         })?;
-        let mut positions = Vec::with_capacity(self.joint_names.len());
-        let mut velocities = Vec::with_capacity(self.joint_names.len());
-        for name in &self.joint_names {
-            match state.joint_names.iter().position(|n| n == name) {
-                Some(i) => {
-                    positions.push(state.positions[i]);
-                    velocities.push(state.velocities.get(i).copied().unwrap_or(0.0));
-                }
-                None => {
-                    self.counters.state_joint_mismatch += 1;
-                    return Err(format!(
-                        "joint state from `{}` has no joint `{name}`",
-                        state.robot_id
-                    ));
-                }
-            }
-        }
+        let joints = joints_in_order(&state, &self.joint_names).map_err(|e| {
+            self.counters.state_joint_mismatch += 1;
+            e.to_string()
+        })?;
         if state.joint_names.len() != self.joint_names.len() {
             self.counters.state_joint_mismatch += 1;
             return Err(format!(
@@ -223,8 +171,8 @@ impl Inputs {
         let arm = ArmState {
             stamp_ns: state.header.stamp_ns,
             received_ns,
-            positions,
-            velocities,
+            positions: joints.positions,
+            velocities: joints.velocities,
         };
         self.new_states.push(arm.clone());
         self.latest_state = Some(arm);
@@ -347,15 +295,9 @@ impl Inputs {
         stamp_ns: i64,
         max_ahead_ns: i64,
     ) -> (i64, bool) {
-        let ahead = self
-            .cameras
-            .get(camera_id)
-            .map_or(0, |c| c.clock.ahead_ns());
-        if ahead > max_ahead_ns {
-            (stamp_ns - ahead, true)
-        } else {
-            (stamp_ns, false)
-        }
+        self.cameras.get(camera_id).map_or((stamp_ns, false), |c| {
+            c.clock.correct(stamp_ns, max_ahead_ns)
+        })
     }
 }
 

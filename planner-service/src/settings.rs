@@ -5,21 +5,12 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::Deserialize;
-use sightline_planner::{PlannerConfig, UConfiguration};
+pub use sightline_planner::Trigger;
+use sightline_planner::{PlannerConfig, RealTimeConfig, UConfiguration};
 use sightline_reach::ReachQueryConfig;
 
 /// The documented defaults.
 pub const DEFAULT_SETTINGS: &str = include_str!("../config/default.toml");
-
-/// When the control step runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Trigger {
-    /// At a fixed rate.
-    Clock,
-    /// On a new depth frame, at most at the rate, at least every period.
-    Frame,
-}
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -181,11 +172,33 @@ impl Settings {
         self.planner.optimizer.set_configuration(self.u);
         Ok(self)
     }
+
+    /// The real-time policy's limits.
+    pub fn real_time(&self) -> RealTimeConfig {
+        RealTimeConfig {
+            period: std::time::Duration::from_secs_f64(1.0 / self.rate_hz),
+            trigger: self.trigger,
+            max_frame_age_ms: self.max_frame_age_ms,
+            max_joint_state_age_ms: self.max_joint_state_age_ms,
+            max_clock_ahead_ms: self.max_clock_ahead_ms,
+            command_validity_ms: self.command_validity_ms,
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The real-time policy's own defaults are the shipped settings'.
+    #[test]
+    fn the_real_time_defaults_are_the_shipped_settings() {
+        let settings = Settings::from_overlay("", "t").unwrap();
+        assert_eq!(
+            settings.real_time(),
+            RealTimeConfig::defaults(settings.planner.step_s)
+        );
+    }
 
     #[test]
     fn the_defaults_load_and_are_the_papers() {

@@ -69,12 +69,8 @@ pub fn load_model(settings: &Settings, origin: &str) -> Result<RobotModel, Setti
         collision: CollisionRequirement::Optional,
         ..LoadOptions::chain(&r.base_link, &r.tip_link)
     };
-    let model = if r.urdf.as_os_str().is_empty() {
-        RobotModel::from_urdf_str(iiwa14::URDF, "robots/iiwa14/iiwa14.urdf", None, &options)
-    } else {
-        RobotModel::load(Path::new(&r.urdf), &options)
-    };
-    model.map_err(|e| invalid(origin, "robot", e.to_string()))
+    iiwa14::load_or_shipped(Path::new(&r.urdf), &options)
+        .map_err(|e| invalid(origin, "robot", e.to_string()))
 }
 
 impl BridgeConfig {

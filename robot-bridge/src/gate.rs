@@ -31,7 +31,7 @@ use std::collections::VecDeque;
 use std::fmt;
 use std::time::{Duration, Instant};
 
-use sightline_schemas::{JointCommand, WireError, WireMessage};
+use sightline_schemas::{Header, JointCommand, WireError, WireMessage};
 
 use crate::motion::{JointLimits, reachable, within_one_step};
 
@@ -357,43 +357,9 @@ impl Gate {
             newest_frame_stamp_ns,
         } = command;
         let fail = |r: Rejection| (r, planner_id.clone());
-        let key = (header.stamp_ns, header.seq);
         let context = format!("seq {} step {step}", header.seq);
-        if valid_until_ns < now_ns {
-            return Err(fail(reject(
-                DropReason::Stale,
-                format!(
-                    "{context} expired {:.1} ms ago",
-                    (now_ns - valid_until_ns) as f64 * 1e-6
-                ),
-            )));
-        }
-        if header.stamp_ns > now_ns.saturating_add(self.config.max_future_stamp_ns) {
-            return Err(fail(reject(
-                DropReason::FutureStamp,
-                format!(
-                    "{context} stamped {:.1} ms ahead of the bridge's clock (at most {:.1} ms allowed)",
-                    (header.stamp_ns - now_ns) as f64 * 1e-6,
-                    self.config.max_future_stamp_ns as f64 * 1e-6
-                ),
-            )));
-        }
-        if let Some(last) = self.last_key
-            && key <= last
-        {
-            let (reason, what) = if self.recent.contains(&key) {
-                (DropReason::Duplicate, "repeats an accepted command")
-            } else {
-                (DropReason::OutOfOrder, "is older than the last accepted")
-            };
-            return Err(fail(reject(
-                reason,
-                format!(
-                    "{context} (stamp {}) {what} (stamp {}, seq {})",
-                    key.0, last.0, last.1
-                ),
-            )));
-        }
+        self.check_timing(&header, valid_until_ns, now_ns, &context)
+            .map_err(fail)?;
         let order = self.map_joints(&joint_names).map_err(fail)?;
         let mut q = vec![0.0; self.joint_names.len()];
         let mut qd = vec![0.0; self.joint_names.len()];
@@ -402,26 +368,7 @@ impl Gate {
             qd[j] = velocities[i];
         }
         if let Some(from) = resume {
-            for (j, l) in from.limits.iter().enumerate() {
-                let target = q[j].clamp(l.lower, l.upper);
-                let (p, v) = (from.positions[j], from.velocities[j]);
-                if !reachable(p, v, target, l.acceleration, from.horizon_s, from.tolerance)
-                    && !within_one_step(p, target, l.velocity, from.horizon_s, from.tolerance)
-                {
-                    return Err(fail(reject(
-                        DropReason::Unreachable,
-                        format!(
-                            "{context}: joint `{}` asks for {:.4} but the arm is at {:.4} ({:.3}/s): more than one {:.0} ms step at its speed limit (±{:.4}) away; start from the measured state",
-                            self.joint_names[j],
-                            target,
-                            p,
-                            v,
-                            from.horizon_s * 1e3,
-                            l.velocity * from.horizon_s + from.tolerance,
-                        ),
-                    )));
-                }
-            }
+            self.check_resume(&q, &from, &context).map_err(fail)?;
         }
         Ok(AcceptedCommand {
             planner_id,
@@ -433,6 +380,85 @@ impl Gate {
             positions: q,
             velocities: qd,
         })
+    }
+
+    /// A command must be valid now, not stamped ahead of the bridge's clock by more than
+    /// allowed, and newer than the last accepted one.
+    fn check_timing(
+        &self,
+        header: &Header,
+        valid_until_ns: i64,
+        now_ns: i64,
+        context: &str,
+    ) -> Result<(), Rejection> {
+        if valid_until_ns < now_ns {
+            return Err(reject(
+                DropReason::Stale,
+                format!(
+                    "{context} expired {:.1} ms ago",
+                    (now_ns - valid_until_ns) as f64 * 1e-6
+                ),
+            ));
+        }
+        if header.stamp_ns > now_ns.saturating_add(self.config.max_future_stamp_ns) {
+            return Err(reject(
+                DropReason::FutureStamp,
+                format!(
+                    "{context} stamped {:.1} ms ahead of the bridge's clock (at most {:.1} ms allowed)",
+                    (header.stamp_ns - now_ns) as f64 * 1e-6,
+                    self.config.max_future_stamp_ns as f64 * 1e-6
+                ),
+            ));
+        }
+        let key = (header.stamp_ns, header.seq);
+        if let Some(last) = self.last_key
+            && key <= last
+        {
+            let (reason, what) = if self.recent.contains(&key) {
+                (DropReason::Duplicate, "repeats an accepted command")
+            } else {
+                (DropReason::OutOfOrder, "is older than the last accepted")
+            };
+            return Err(reject(
+                reason,
+                format!(
+                    "{context} (stamp {}) {what} (stamp {}, seq {})",
+                    key.0, last.0, last.1
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Resuming from rest, each joint's target must be within one step of the measured
+    /// state at its limits.
+    fn check_resume(
+        &self,
+        q: &[f64],
+        from: &ResumeFrom<'_>,
+        context: &str,
+    ) -> Result<(), Rejection> {
+        for (j, l) in from.limits.iter().enumerate() {
+            let target = q[j].clamp(l.lower, l.upper);
+            let (p, v) = (from.positions[j], from.velocities[j]);
+            if !reachable(p, v, target, l.acceleration, from.horizon_s, from.tolerance)
+                && !within_one_step(p, target, l.velocity, from.horizon_s, from.tolerance)
+            {
+                return Err(reject(
+                    DropReason::Unreachable,
+                    format!(
+                        "{context}: joint `{}` asks for {:.4} but the arm is at {:.4} ({:.3}/s): more than one {:.0} ms step at its speed limit (±{:.4}) away; start from the measured state",
+                        self.joint_names[j],
+                        target,
+                        p,
+                        v,
+                        from.horizon_s * 1e3,
+                        l.velocity * from.horizon_s + from.tolerance,
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Where each received name sits in the arm's order. Names are distinct (the decoder

@@ -2,6 +2,7 @@
 //! gate, the controller-rate loop that ticks the core and publishes `JointState`, and the
 //! controlled stop on SIGTERM/SIGINT.
 
+use std::future::Future;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -9,6 +10,10 @@ use std::time::{Duration, Instant};
 use sightline_robot::RobotModel;
 use sightline_schemas::keys::Role;
 use sightline_schemas::{Keys, WireMessage};
+use sightline_transport::process::{Shutdown, memory_kb, shutdown_signal};
+use sightline_transport::zenoh::Session;
+use sightline_transport::zenoh::liveliness::LivelinessToken;
+use sightline_transport::zenoh::pubsub::{Publisher, Subscriber};
 use sightline_transport::zenoh::qos::Priority;
 use sightline_transport::{DefaultEndpoints, TransportError, ZenohArgs, now_ns, stream_publisher};
 
@@ -146,18 +151,6 @@ pub fn describe(p: &Prepared) -> String {
     out
 }
 
-/// The process's resident memory from `/proc/self/status`: (VmRSS, VmHWM) in kB.
-pub fn resident_memory_kb() -> Option<(u64, u64)> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let field = |name: &str| {
-        status
-            .lines()
-            .find_map(|l| l.strip_prefix(name))
-            .and_then(|rest| rest.trim().trim_end_matches("kB").trim().parse().ok())
-    };
-    Some((field("VmRSS:")?, field("VmHWM:")?))
-}
-
 fn lock<B: crate::backend::Backend>(bridge: &Mutex<Bridge<B>>) -> MutexGuard<'_, Bridge<B>> {
     // A poisoned lock means a panic elsewhere, which is a bug; keep stopping the arm.
     bridge.lock().unwrap_or_else(|e| e.into_inner())
@@ -176,44 +169,29 @@ const SUMMARY_INTERVAL: Duration = Duration::from_secs(10);
 /// The longest a shutdown may take before the process gives up waiting for the arm.
 const SHUTDOWN_LIMIT: Duration = Duration::from_secs(10);
 
-/// Runs the bridge until SIGTERM/SIGINT has brought the arm to a stop; returns its counters.
-pub async fn run(cli: Cli) -> Result<Counters, RunError> {
-    let prepared = prepare(&cli)?;
-    let Prepared {
-        settings,
-        model,
-        config,
-        keys,
-        initial_joints,
-    } = prepared;
-    let robot_id = config.robot_id.clone();
-    let tick = Duration::from_secs_f64(config.tick_s);
-    let backend: SimulatedBackend = match settings.backend {
-        BackendKind::Simulated => {
-            simulated_backend(&model, &initial_joints).map_err(|e| usage(e.to_string()))?
-        }
-    };
-    let bridge = Bridge::new(config, backend).map_err(|e| RunError::Failure(e.into()))?;
-    let bridge = Arc::new(Mutex::new(bridge));
+/// The bridge's Zenoh declarations, kept alive while it runs.
+struct Wiring {
+    state: Publisher<'static>,
+    _commands: Subscriber<()>,
+    _token: LivelinessToken,
+}
 
-    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .map_err(|e| RunError::Failure(e.into()))?;
-    let mut interrupt = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
-        .map_err(|e| RunError::Failure(e.into()))?;
-
-    let session = cli
-        .zenoh
-        .open(&DefaultEndpoints::spoke())
+/// Declares the state publisher, the command subscriber (every command goes to the gate)
+/// and the liveliness token.
+async fn declare<B: crate::backend::Backend + Send + 'static>(
+    session: &Session,
+    keys: &Keys,
+    robot_id: &str,
+    bridge: &Arc<Mutex<Bridge<B>>>,
+) -> Result<Wiring, RunError> {
+    let command_key = keys.robot_command(robot_id).map_err(usage)?;
+    let state_key = keys.robot_state(robot_id).map_err(usage)?;
+    let alive_key = keys.alive(Role::Bridge, robot_id).map_err(usage)?;
+    let state = stream_publisher(session, state_key.clone(), Priority::DataHigh)
         .await
         .map_err(transport)?;
-    let command_key = keys.robot_command(&robot_id).map_err(usage)?;
-    let state_key = keys.robot_state(&robot_id).map_err(usage)?;
-    let alive_key = keys.alive(Role::Bridge, &robot_id).map_err(usage)?;
-    let state_publisher = stream_publisher(&session, state_key.clone(), Priority::DataHigh)
-        .await
-        .map_err(transport)?;
-    let for_commands = Arc::clone(&bridge);
-    let subscriber = session
+    let for_commands = Arc::clone(bridge);
+    let commands = session
         .declare_subscriber(command_key.clone())
         .callback(move |sample| {
             let payload = sample.payload().to_bytes();
@@ -235,7 +213,35 @@ pub async fn run(cli: Cli) -> Result<Counters, RunError> {
     println!(
         "robot-bridge ready: robot {robot_id}, commands on {command_key}, state on {state_key}"
     );
+    Ok(Wiring {
+        state,
+        _commands: commands,
+        _token: token,
+    })
+}
 
+/// Logs the counters and the resident memory.
+fn log_summary(counters: &Counters) {
+    let memory = memory_kb(None).map(|(rss, _)| rss).unwrap_or(0);
+    tracing::info!(
+        mode = counters.mode,
+        accepted = counters.accepted,
+        dropped = counters.dropped_total,
+        rss_kb = memory,
+        "summary: dropped by reason {}",
+        serde_json::to_string(&counters.dropped).unwrap_or_default()
+    );
+}
+
+/// Ticks the bridge and publishes its state until the arm has stopped after a signal (or
+/// failed to within [`SHUTDOWN_LIMIT`]).
+async fn tick_loop<B: crate::backend::Backend>(
+    bridge: &Mutex<Bridge<B>>,
+    state: &Publisher<'static>,
+    tick: Duration,
+    signal: impl Future<Output = Shutdown>,
+) {
+    tokio::pin!(signal);
     let mut interval = tokio::time::interval(tick);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
     let mut last_summary = Instant::now();
@@ -244,11 +250,11 @@ pub async fn run(cli: Cli) -> Result<Counters, RunError> {
         tokio::select! {
             _ = interval.tick() => {
                 let (message, done) = {
-                    let mut b = lock(&bridge);
+                    let mut b = lock(bridge);
                     b.tick();
                     (b.state_message(now_ns()).encode(), b.is_done())
                 };
-                if let Err(e) = state_publisher.put(message).await {
+                if let Err(e) = state.put(message).await {
                     tracing::warn!("publishing the joint state: {e}");
                 }
                 if done {
@@ -260,32 +266,47 @@ pub async fn run(cli: Cli) -> Result<Counters, RunError> {
                 }
                 if last_summary.elapsed() >= SUMMARY_INTERVAL {
                     last_summary = Instant::now();
-                    let counters = lock(&bridge).counters();
-                    let memory = resident_memory_kb().map(|(rss, _)| rss).unwrap_or(0);
-                    tracing::info!(
-                        mode = counters.mode,
-                        accepted = counters.accepted,
-                        dropped = counters.dropped_total,
-                        rss_kb = memory,
-                        "summary: dropped by reason {}",
-                        serde_json::to_string(&counters.dropped).unwrap_or_default()
-                    );
+                    log_summary(&lock(bridge).counters());
                 }
             }
-            _ = terminate.recv() => {
-                tracing::info!("SIGTERM: controlled stop, then exit");
-                lock(&bridge).begin_shutdown();
-                shutdown_at.get_or_insert_with(Instant::now);
-            }
-            _ = interrupt.recv() => {
-                tracing::info!("SIGINT: controlled stop, then exit");
-                lock(&bridge).begin_shutdown();
+            signal = &mut signal, if shutdown_at.is_none() => {
+                tracing::info!("{}: controlled stop, then exit", signal.name());
+                lock(bridge).begin_shutdown();
                 shutdown_at.get_or_insert_with(Instant::now);
             }
         }
     }
+}
+
+/// Runs the bridge until SIGTERM/SIGINT has brought the arm to a stop; returns its counters.
+pub async fn run(cli: Cli) -> Result<Counters, RunError> {
+    // Watched from here on, so a signal during the set-up is not lost.
+    let signal = shutdown_signal();
+    let Prepared {
+        settings,
+        model,
+        config,
+        keys,
+        initial_joints,
+    } = prepare(&cli)?;
+    let robot_id = config.robot_id.clone();
+    let tick = Duration::from_secs_f64(config.tick_s);
+    let backend: SimulatedBackend = match settings.backend {
+        BackendKind::Simulated => {
+            simulated_backend(&model, &initial_joints).map_err(|e| usage(e.to_string()))?
+        }
+    };
+    let bridge = Bridge::new(config, backend).map_err(|e| RunError::Failure(e.into()))?;
+    let bridge = Arc::new(Mutex::new(bridge));
+    let session = cli
+        .zenoh
+        .open(&DefaultEndpoints::spoke())
+        .await
+        .map_err(transport)?;
+    let wiring = declare(&session, &keys, &robot_id, &bridge).await?;
+    tick_loop(&bridge, &wiring.state, tick, signal).await;
     let counters = lock(&bridge).counters();
-    let memory = resident_memory_kb();
+    let memory = memory_kb(None);
     let summary = serde_json::json!({
         "robot_id": robot_id,
         "counters": counters,
@@ -293,8 +314,7 @@ pub async fn run(cli: Cli) -> Result<Counters, RunError> {
         "vm_hwm_kb": memory.map(|m| m.1),
     });
     println!("counters {summary}");
-    drop(token);
-    drop(subscriber);
+    drop(wiring);
     if let Err(e) = session.close().await {
         tracing::warn!("closing the zenoh session: {e}");
     }

@@ -25,29 +25,7 @@ pub enum KeyError {
     },
 }
 
-/// Checks that `id` is 1 to 64 characters of `[A-Za-z0-9_.-]`: a single key-expression
-/// chunk with no wildcard or separator in it.
-pub fn check_id(id: &str) -> Result<(), String> {
-    if id.is_empty() {
-        return Err("is empty".into());
-    }
-    if id.len() > crate::validate::MAX_ID_LEN {
-        return Err(format!(
-            "is {} bytes long, more than {}",
-            id.len(),
-            crate::validate::MAX_ID_LEN
-        ));
-    }
-    if let Some(c) = id
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')))
-    {
-        return Err(format!(
-            "contains {c:?}; only letters, digits, '_', '-' and '.' are allowed"
-        ));
-    }
-    Ok(())
-}
+pub use crate::id::check_id;
 
 /// A process's role, for liveliness tokens.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

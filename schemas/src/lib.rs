@@ -13,6 +13,7 @@
 
 mod error;
 mod fb;
+mod id;
 
 pub mod golden;
 pub mod keys;

@@ -9,13 +9,11 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::WireError;
 use crate::fb;
+use crate::id::check_id;
 
 /// How far a quaternion's norm may be from 1 before it is refused (it is renormalised
 /// when within this tolerance).
 pub(crate) const UNIT_QUATERNION_TOLERANCE: f64 = 1e-3;
-
-/// Longest identifier (camera id, robot id, planner id, joint name) accepted.
-pub(crate) const MAX_ID_LEN: usize = 64;
 
 /// Longest free-text string (frame id, fault reason, scenario name) accepted.
 pub(crate) const MAX_TEXT_LEN: usize = 1024;
@@ -110,11 +108,11 @@ impl Check {
         self.non_negative(field, f64::from(value)).map(|_| value)
     }
 
-    /// An identifier: 1 to [`MAX_ID_LEN`] characters of `[A-Za-z0-9_.-]`, so that it is
-    /// also a valid key-expression chunk.
+    /// An identifier: 1 to [`MAX_ID_LEN`](crate::id::MAX_ID_LEN) characters of
+    /// `[A-Za-z0-9_.-]`, so that it is also a valid key-expression chunk.
     pub fn id(&self, field: &str, value: Option<&str>) -> Result<String, WireError> {
         let value = self.required(field, value)?;
-        crate::keys::check_id(value).map_err(|reason| self.invalid(field, reason))?;
+        check_id(value).map_err(|reason| self.invalid(field, reason))?;
         Ok(value.to_owned())
     }
 

@@ -14,31 +14,17 @@
 
 use std::collections::BTreeMap;
 
-use edge_camera::wire::positions_in_order;
 use nalgebra::{Isometry3, Point3};
 use serde::Serialize;
 use sightline_robot::{Capsule, RobotModel};
-use sightline_schemas::{
-    IkOutcome as WireIk, JointState, MarkerDetections, PlannerStatus, WireMessage,
-};
+use sightline_schemas::{JointState, MarkerDetections, PlannerStatus, WireMessage};
 use sightline_sim::detect::{CameraView, target_visibility};
 use sightline_sim::metrics::nearest_obstacle;
 use sightline_sim::{
-    DepthSensor, DetectorInput, IkOutcome, MetricsRecorder, Miss, ScenarioFile, StepRecord,
+    DepthSensor, DetectorInput, IkOutcomeKind, MetricsRecorder, Miss, ScenarioFile, StepRecord,
     TestMetrics, World,
 };
-
-/// Maps the wire's IK outcome to the simulator's.
-pub fn ik_from_wire(outcome: WireIk) -> IkOutcome {
-    match outcome {
-        WireIk::Ok => IkOutcome::Ok,
-        WireIk::Unreachable => IkOutcome::Unreachable,
-        WireIk::Collision => IkOutcome::Collision,
-        WireIk::JointLimit => IkOutcome::JointLimit,
-        WireIk::DidNotConverge => IkOutcome::DidNotConverge,
-        WireIk::NotRun => IkOutcome::NotRun,
-    }
-}
+use sightline_wire::{ik_outcome_from_wire, joints_in_order};
 
 /// Counts of one input stream.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -102,7 +88,7 @@ struct OpenStep {
     truth: Option<Truth>,
     nearest: Option<(f64, u32)>,
     collided: bool,
-    planner: Option<(IkOutcome, bool)>,
+    planner: Option<(IkOutcomeKind, bool)>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -197,7 +183,7 @@ impl LiveScorer {
             self.score.joint_states.malformed += 1;
             return;
         };
-        let Ok(positions) = positions_in_order(&state, &self.joint_names) else {
+        let Ok(positions) = joints_in_order(&state, &self.joint_names).map(|j| j.positions) else {
             self.score.joint_states.unusable += 1;
             return;
         };
@@ -218,7 +204,7 @@ impl LiveScorer {
         };
         self.score.planner_statuses.ok += 1;
         self.last_planner_ns = Some(received_ns);
-        self.open.planner = Some((ik_from_wire(status.ik_outcome), status.target_seen));
+        self.open.planner = Some((ik_outcome_from_wire(status.ik_outcome), status.target_seen));
     }
 
     /// Takes a `MarkerDetections` buffer.
@@ -327,7 +313,7 @@ impl LiveScorer {
             }
             None => {
                 self.score.steps_without_planner += 1;
-                IkOutcome::NotRun
+                IkOutcomeKind::NotRun
             }
         };
         let record = StepRecord {
@@ -382,7 +368,9 @@ impl LiveScorer {
 #[cfg(test)]
 mod tests {
     use nalgebra::Vector3;
-    use sightline_schemas::{BridgeMode, Header, ObjectiveTerms, StageTimings};
+    use sightline_schemas::{
+        BridgeMode, Header, IkOutcome as WireIk, ObjectiveTerms, StageTimings,
+    };
     use sightline_sim::{Body, Case, Shape, SimOptions, Simulation};
 
     use super::*;
@@ -457,7 +445,7 @@ mod tests {
             .apply(
                 &sightline_sim::ArmCommand::Hold,
                 sightline_sim::StepReport {
-                    ik: IkOutcome::NotRun,
+                    ik: IkOutcomeKind::NotRun,
                     terms: None,
                 },
             )
@@ -475,8 +463,8 @@ mod tests {
         assert_eq!(records[0].detected, lockstep.detected);
         assert!((records[0].target_distance_m - lockstep.target_distance_m).abs() < 1e-9);
         assert!(records[0].detected, "the start pose sees the target");
-        assert_eq!(records[0].ik, IkOutcome::Unreachable);
-        assert_eq!(records[1].ik, IkOutcome::NotRun);
+        assert_eq!(records[0].ik, IkOutcomeKind::Unreachable);
+        assert_eq!(records[1].ik, IkOutcomeKind::NotRun);
         let score = scorer2.score();
         assert_eq!(score.metrics.ik_failures, 1);
         assert_eq!(score.steps_without_planner, 1);

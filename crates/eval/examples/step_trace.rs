@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 
 use sightline_eval::{CommandMode, Controller, PlannerController, TestSpec};
 use sightline_planner::config::UConfiguration;
-use sightline_planner::step::{Planner, PlannerConfig, StepIkOutcome};
+use sightline_planner::{Planner, PlannerConfig, StepIkOutcome};
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation};
 
 mod common;

@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 use sightline_planner::config::UConfiguration;
-use sightline_sim::metrics::IkOutcome;
+use sightline_sim::metrics::IkOutcomeKind;
 use sightline_sim::{ArmCommand, Case, Observation, Simulation, StepReport};
 
 /// Time each stage of one control step took (µs), as the wire's `StageTimings`.
@@ -48,6 +48,21 @@ pub struct ControlOutput {
     pub report: StepReport,
     pub timings: StageTimings,
     pub diagnostics: StepDiagnostics,
+}
+
+impl ControlOutput {
+    /// Hold the arm where it is, running no IK.
+    pub fn hold() -> Self {
+        ControlOutput {
+            command: ArmCommand::Hold,
+            report: StepReport {
+                ik: IkOutcomeKind::NotRun,
+                terms: None,
+            },
+            timings: StageTimings::default(),
+            diagnostics: StepDiagnostics::default(),
+        }
+    }
 }
 
 /// Drives the arm of one test, one step at a time.
@@ -94,15 +109,7 @@ pub struct HoldStill;
 
 impl Controller for HoldStill {
     fn step(&mut self, _observation: &Observation) -> Result<ControlOutput, ControllerError> {
-        Ok(ControlOutput {
-            command: ArmCommand::Hold,
-            report: StepReport {
-                ik: IkOutcome::NotRun,
-                terms: None,
-            },
-            timings: StageTimings::default(),
-            diagnostics: StepDiagnostics::default(),
-        })
+        Ok(ControlOutput::hold())
     }
 }
 
@@ -134,7 +141,7 @@ impl Controller for ScriptedSweep {
                 velocities: None,
             },
             report: StepReport {
-                ik: IkOutcome::NotRun,
+                ik: IkOutcomeKind::NotRun,
                 terms: None,
             },
             timings: StageTimings::default(),

@@ -1,24 +1,24 @@
 //! The planner's control step as a [`Controller`]: one `Planner::step` per lock-step step,
-//! fed exactly what it would get off the wire.
+//! fed exactly what it would get off the wire, through the planner service's freshness
+//! rules ([`RealTimeConfig`]: a frame or joint state past its age limit is not used; in
+//! lock-step every input is fresh, so they hold the service to what is evaluated here).
 
 use std::path::Path;
 use std::sync::Arc;
 
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
-use sightline_ik::IkOutcome as StepIkResult;
-use sightline_planner::ReachabilityScore;
 use sightline_planner::config::UConfiguration;
-use sightline_planner::step::{
-    CameraMount as PlannerMount, Command, DepthInput, Planner, PlannerConfig, StepIkOutcome,
+use sightline_planner::{
+    Command, DepthInput, Planner, PlannerConfig, ReachabilityScore, RealTimeConfig, StepIkOutcome,
     StepInput, StepOutput, TargetSighting,
 };
 use sightline_reach::{
-    BuildConfig, ChainId, PlacedMap, Progress, ReachError, ReachQueryConfig, ReachabilityMap, cache,
+    ChainId, PlacedMap, Progress, ReachError, ReachQueryConfig, ReachabilityMap, cache,
 };
-use sightline_robot::RobotModel;
-use sightline_sim::metrics::{IkOutcome, TermValues};
-use sightline_sim::{ArmCommand, CameraMount, Observation, Simulation, StepReport};
+use sightline_robot::{CameraMount, RobotModel};
+use sightline_sim::metrics::TermValues;
+use sightline_sim::{ArmCommand, Observation, Simulation, StepReport};
 
 use crate::controller::{
     ControlOutput, Controller, ControllerError, ControllerFactory, StageTimings, StepDiagnostics,
@@ -40,11 +40,7 @@ pub fn load_reach_map(
     progress: Progress,
 ) -> Result<Arc<ReachabilityMap>, ReachError> {
     let chain = ChainId::new(urdf_text, model);
-    let map = match path {
-        Some(path) => ReachabilityMap::load(path, Some(&chain))?,
-        None => cache::load_or_build(None, model, &chain, &BuildConfig::default(), progress)?,
-    };
-    Ok(Arc::new(map))
+    cache::load_map(model, &chain, path, progress).map(Arc::new)
 }
 
 /// A provider of `map` placed at `world_from_base`, answering `V(p)` or `V(p, R)` as
@@ -94,35 +90,10 @@ impl PlannerFactory {
     }
 }
 
-fn mount(m: &CameraMount) -> PlannerMount {
-    match m {
-        CameraMount::World { world_from_camera } => PlannerMount::World {
-            world_from_camera: *world_from_camera,
-        },
-        CameraMount::RobotLink {
-            link,
-            link_from_camera,
-        } => PlannerMount::RobotLink {
-            link: link.clone(),
-            link_from_camera: *link_from_camera,
-        },
-    }
-}
-
-fn ik_outcome(outcome: &StepIkOutcome) -> IkOutcome {
-    match outcome {
-        StepIkOutcome::NotRun => IkOutcome::NotRun,
-        StepIkOutcome::Ran(StepIkResult::Ok) => IkOutcome::Ok,
-        StepIkOutcome::Ran(StepIkResult::Unreachable) => IkOutcome::Unreachable,
-        StepIkOutcome::Ran(StepIkResult::Collision(_)) => IkOutcome::Collision,
-        StepIkOutcome::Ran(StepIkResult::JointLimit { .. }) => IkOutcome::JointLimit,
-        StepIkOutcome::Ran(StepIkResult::DidNotConverge) => IkOutcome::DidNotConverge,
-    }
-}
-
 /// One test's planner.
 pub struct PlannerController {
     planner: Planner,
+    policy: RealTimeConfig,
     spec: TestSpec,
     command_mode: CommandMode,
     last: Option<StepOutput>,
@@ -131,6 +102,7 @@ pub struct PlannerController {
 impl PlannerController {
     pub fn new(planner: Planner, spec: TestSpec, command_mode: CommandMode) -> Self {
         Self {
+            policy: RealTimeConfig::defaults(planner.config().step_s),
             planner,
             spec,
             command_mode,
@@ -150,30 +122,28 @@ impl PlannerController {
 
 impl Controller for PlannerController {
     fn step(&mut self, observation: &Observation) -> Result<ControlOutput, ControllerError> {
-        let mounts: Vec<PlannerMount> =
-            observation.frames.iter().map(|f| mount(&f.mount)).collect();
+        let now = observation.stamp_ns;
+        if self
+            .policy
+            .joint_state_fresh(now, observation.joints.stamp_ns)
+            .is_err()
+        {
+            // The service sends nothing, and the bridge's watchdog stops the arm.
+            return Ok(ControlOutput::hold());
+        }
         let frames: Vec<DepthInput<'_>> = observation
             .frames
             .iter()
-            .zip(&mounts)
-            .map(|(f, m)| DepthInput {
-                camera_id: &f.camera_id,
-                stamp_ns: f.stamp_ns,
-                intrinsics: f.intrinsics,
-                depth_scale_m: f.depth_scale_m,
-                range: f.range,
-                codec: f.codec,
-                payload: &f.payload,
-                mount: m,
-            })
+            .filter(|f| self.policy.frame_fresh(now, f.stamp_ns).is_ok())
+            .map(|f| f.as_input())
             .collect();
         // The wrist camera's mount, as its frames carry it.
         let wrist_mount = observation
             .frames
             .iter()
             .find(|f| f.camera_id == observation.detection.camera_id)
-            .map(|f| mount(&f.mount))
-            .unwrap_or(PlannerMount::RobotLink {
+            .map(|f| f.mount.clone())
+            .unwrap_or(CameraMount::RobotLink {
                 link: self.planner.model().tip_link().to_owned(),
                 link_from_camera: nalgebra::Isometry3::identity(),
             });
@@ -215,7 +185,7 @@ impl Controller for PlannerController {
         };
         let t = output.timings;
         let report = StepReport {
-            ik: ik_outcome(&output.ik),
+            ik: output.ik.kind(),
             terms: output.terms.map(|v| TermValues {
                 f_track: v.track,
                 f_occl: v.occlusion,

@@ -272,15 +272,7 @@ pub struct TestLine {
     pub metrics: sightline_sim::TestMetrics,
 }
 
-/// The `q` quantile of ascending `sorted` values, at the rounded linear index (0 when
-/// empty): the convention of every median and p99 the evaluation and the demo print.
-pub fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let index = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[index.min(sorted.len() - 1)]
-}
+pub use sightline_robot::stats::quantile;
 
 fn stats(mut values: Vec<f64>) -> StageStats {
     values.retain(|v| v.is_finite());

@@ -3,7 +3,7 @@
 
 use sightline_eval::{EvalPlan, PlannerFactory, TestSpec, run_test};
 use sightline_planner::config::UConfiguration;
-use sightline_sim::metrics::IkOutcome;
+use sightline_sim::metrics::IkOutcomeKind;
 use sightline_sim::{Case, ScenarioFile};
 
 #[test]
@@ -22,7 +22,7 @@ fn the_planner_steps_the_arm_through_a_test() {
     let ran = result
         .records
         .iter()
-        .filter(|r| r.ik != IkOutcome::NotRun)
+        .filter(|r| r.ik != IkOutcomeKind::NotRun)
         .count();
     assert!(ran > 50, "the IK ran in {ran} steps");
     assert!(result.records.iter().any(|r| r.terms.is_some()));

@@ -19,8 +19,8 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sightline_ik::analytic::{CapsuleObstacle, HalfSpace, Scene, Shape};
-use sightline_ik::protocol::percentile;
 use sightline_ik::{IkOutcome, RestartIk, RestartIkConfig, StepIk, StepIkConfig};
+use sightline_robot::stats::quantile;
 use sightline_robot::{Capsule, DistanceField, NoObstacles, iiwa14};
 
 const DT_S: f64 = 0.05;
@@ -204,11 +204,11 @@ fn main() {
         println!(
             "{:<32} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>6}  {:?} (clearance {:.3} m, error {:.4} m {:.4} rad)",
             case.name,
-            percentile(&times, 0.5),
-            percentile(&times, 0.99),
-            percentile(&times, 1.0),
-            percentile(&cpu, 0.5),
-            percentile(&cpu, 0.99),
+            quantile(&times, 0.5),
+            quantile(&times, 0.99),
+            quantile(&times, 1.0),
+            quantile(&cpu, 0.5),
+            quantile(&cpu, 0.99),
             out.iterations,
             out.outcome,
             out.clearance_m,

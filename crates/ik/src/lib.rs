@@ -21,7 +21,7 @@ pub mod step;
 
 pub use config::{RestartIkConfig, StepIkConfig};
 pub use restart::{RestartIk, RestartOutput};
-pub use step::{CollisionKind, IkOutcome, IkOutput, LimitKind, StepIk};
+pub use step::{CollisionKind, IkOutcome, IkOutcomeKind, IkOutput, LimitKind, StepIk};
 
 /// Malformed input or configuration (kinematic failures are [`IkOutcome`]s, not errors).
 #[derive(Debug, thiserror::Error)]

@@ -9,6 +9,7 @@ use nalgebra::Isometry3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use sightline_robot::stats::quantile;
 
 use crate::{IkError, RestartIk};
 
@@ -69,39 +70,21 @@ pub fn random_poses(ik: &RestartIk, samples: usize, seed: u64) -> Result<Protoco
         solved,
         success_rate: solved as f64 / n,
         mean_ms: times_ms.iter().sum::<f64>() / n,
-        median_ms: percentile(&sorted, 0.5),
-        p99_ms: percentile(&sorted, 0.99),
+        median_ms: quantile(&sorted, 0.5),
+        p99_ms: quantile(&sorted, 0.99),
         max_ms: sorted.last().copied().unwrap_or(0.0),
         cpu_mean_ms: cpu_ms.iter().sum::<f64>() / n,
-        cpu_median_ms: percentile(&sorted_cpu, 0.5),
-        cpu_p99_ms: percentile(&sorted_cpu, 0.99),
+        cpu_median_ms: quantile(&sorted_cpu, 0.5),
+        cpu_p99_ms: quantile(&sorted_cpu, 0.99),
         mean_attempts: attempts as f64 / n,
         stopped_by_budget,
     })
-}
-
-/// The `p`-quantile of sorted values (nearest rank); 0 for none.
-pub fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let rank = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    sorted[rank - 1]
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::RestartIkConfig;
-
-    #[test]
-    fn percentile_is_nearest_rank() {
-        let v: Vec<f64> = (1..=100).map(f64::from).collect();
-        assert_eq!(percentile(&v, 0.5), 50.0);
-        assert_eq!(percentile(&v, 0.99), 99.0);
-        assert_eq!(percentile(&v, 1.0), 100.0);
-        assert_eq!(percentile(&[], 0.5), 0.0);
-    }
 
     #[test]
     fn protocol_solves_the_shipped_iiwa() {

@@ -22,7 +22,7 @@
 //! the outcome says why.
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix6xX, Point3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sightline_robot::{Capsule, DistanceField, RobotModel};
 
 use crate::arm::{
@@ -76,6 +76,37 @@ pub enum IkOutcome {
 impl IkOutcome {
     pub fn is_ok(&self) -> bool {
         matches!(self, IkOutcome::Ok)
+    }
+
+    /// The outcome without its detail.
+    pub fn kind(&self) -> IkOutcomeKind {
+        match self {
+            IkOutcome::Ok => IkOutcomeKind::Ok,
+            IkOutcome::Unreachable => IkOutcomeKind::Unreachable,
+            IkOutcome::Collision(_) => IkOutcomeKind::Collision,
+            IkOutcome::JointLimit { .. } => IkOutcomeKind::JointLimit,
+            IkOutcome::DidNotConverge => IkOutcomeKind::DidNotConverge,
+        }
+    }
+}
+
+/// A control step's IK verdict without the detail: what the metrics count, the status
+/// reports and the wire's `IkOutcome` carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum IkOutcomeKind {
+    Ok,
+    Unreachable,
+    Collision,
+    JointLimit,
+    DidNotConverge,
+    /// The step ran no IK (no target yet, or the planner held on purpose).
+    NotRun,
+}
+
+impl IkOutcomeKind {
+    /// True when the IK ran and found no acceptable configuration (the arm holds).
+    pub fn is_failure(self) -> bool {
+        !matches!(self, IkOutcomeKind::Ok | IkOutcomeKind::NotRun)
     }
 }
 

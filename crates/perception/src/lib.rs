@@ -70,6 +70,7 @@
 pub mod camera;
 pub mod codec;
 pub mod history;
+pub mod input;
 pub mod map;
 pub mod sdf;
 pub mod synthetic;
@@ -77,6 +78,7 @@ pub mod synthetic;
 pub use camera::{DepthImage, PinholeIntrinsics, RangeLimits, back_project};
 pub use codec::{CodecError, DepthCodec, DepthDecoder, DepthEncoder, decode, encode};
 pub use history::JointHistory;
+pub use input::DepthInput;
 pub use map::{
     CameraFrame, Exclusion, IntegrationStats, MapConfig, Occupancy, OccupancyMap, Sphere, VoxelKey,
 };

@@ -18,11 +18,11 @@ use cpu_time::ThreadTime;
 use criterion::Criterion;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use sightline_ik::analytic::{CapsuleObstacle, HalfSpace, Scene, Shape};
-use sightline_ik::protocol::percentile;
 use sightline_perception::{MapConfig, OccupancyMap, SdfConfig, SignedDistanceField};
 use sightline_planner::{
     Optimizer, OptimizerConfig, ReachabilityScore, SolverKind, UConfiguration,
 };
+use sightline_robot::stats::quantile;
 use sightline_robot::{Capsule, DistanceField};
 
 /// V falls off with the distance from the iiwa's shoulder (base + 0.36 m): 1 between 0.3
@@ -204,11 +204,11 @@ fn main() {
         println!(
             "{:<28} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>6} {:>9.3} {:>9.3}",
             id,
-            percentile(&times, 0.5),
-            percentile(&times, 0.99),
-            percentile(&times, 1.0),
-            percentile(&cpu, 0.5),
-            percentile(&cpu, 0.99),
+            quantile(&times, 0.5),
+            quantile(&times, 0.99),
+            quantile(&times, 1.0),
+            quantile(&cpu, 0.5),
+            quantile(&cpu, 0.99),
             out.iterations,
             out.terms_at_start.total,
             out.terms.total

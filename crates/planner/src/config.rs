@@ -5,7 +5,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::OptimizerError;
+use sightline_ik::StepIkConfig;
+use sightline_perception::{MapConfig, SdfConfig};
+
+use crate::error::{OptimizerError, PlannerError};
 use crate::rescale::Cubic;
 
 /// Everything the pose optimiser reads.
@@ -393,6 +396,137 @@ impl OptimizerConfig {
             );
         }
         Ok(())
+    }
+}
+
+/// Everything one planner reads, with documented defaults; unknown keys are rejected.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// The control period, seconds. The IK moves each joint at most v_max · step_s.
+    /// Default 0.05 (the paper's 50 ms).
+    pub step_s: f64,
+    /// How long the last target sighting is used once the target is lost, seconds; past it
+    /// the arm holds. `None` (the default) uses it for ever, as the paper does ("when the
+    /// target is missed ... we use the most recent target position").
+    pub target_hold_s: Option<f64>,
+    /// Points within this distance of the robot's own capsules are not obstacles, metres.
+    /// Default 0.05.
+    pub robot_margin_m: f64,
+    /// Points within this distance of the target's centre are not obstacles, metres.
+    /// Default 0.15 (the 8 cm cube's half-diagonal is 7 cm; the rest absorbs pose noise).
+    pub target_exclusion_radius_m: f64,
+    /// A frame whose stamp lies this far outside the joint history is not fused (its
+    /// camera pose would be a guess), milliseconds. Default 30.
+    pub joint_history_tolerance_ms: f64,
+    /// Joint states kept for interpolation at frame stamps. Default 64 (a quarter second
+    /// of a 250 Hz bridge).
+    pub joint_history_len: usize,
+    pub map: MapConfig,
+    pub sdf: SdfConfig,
+    pub optimizer: OptimizerConfig,
+    pub ik: StepIkConfig,
+    /// What the step does when the IK cannot meet the optimiser's goal. Default: back off
+    /// along Δ (not in the paper; `backoff.enabled = false` is the paper's hold).
+    pub backoff: BackoffConfig,
+    /// Which sightings are used: those that fit the predicted target position
+    /// ([`crate::target`]). Default on; `target_gate.enabled = false` uses every one.
+    pub target_gate: crate::target::TargetGateConfig,
+    /// F_occl reads the distance field predicted this far ahead from its change over
+    /// `prediction_baseline_s` ([`crate::predict`]), seconds; F_col and the IK read the
+    /// current one. Default 0: the current field everywhere (the paper).
+    pub prediction_horizon_s: f64,
+    /// How far apart the two fields are whose difference gives the obstacles' motion,
+    /// seconds. Default 0.2.
+    pub prediction_baseline_s: f64,
+}
+
+/// The back-off: when the IK finds no configuration for the optimiser's goal
+/// `x + Δ`, the step tries the goals `x + f·Δ` for each fraction `f` in turn and commands
+/// the first one the IK meets (within tolerance, inside every limit, clear of collision).
+///
+/// Not in the paper, which holds the arm whenever the IK fails. Δ is the minimiser of U
+/// over Table III's box, and the box allows up to 0.05 m and 0.2 rad in one 50 ms step,
+/// which often asks more of a joint than its velocity limit allows in one step. `f·Δ` lies
+/// on the segment from 0 to Δ, inside the box; a fraction is tried only while it still
+/// lowers U below its value at Δ = 0, so every command is a descent step of U the arm can
+/// make. It eases no constraint: the IK's tolerance, limits and collision checks are the
+/// same for every goal tried, and the IK failure rate counts a step as failed when no
+/// fraction was met.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackoffConfig {
+    /// Default true; false is the paper's behaviour (hold when the full step fails).
+    pub enabled: bool,
+    /// The fractions of Δ tried after the full step fails, each in (0, 1), decreasing.
+    /// Default [0.5, 0.25].
+    pub fractions: Vec<f64>,
+    /// When no fraction is met either, command the configuration the IK came closest with
+    /// (`IkOutput::best_q`: inside every position and velocity limit, clear of collision
+    /// by the IK's own checks), provided it lowers U below its value at Δ = 0. The step
+    /// still counts as an IK failure. Without it the arm holds, and a goal the IK cannot
+    /// meet (a joint at its velocity bound near the straight elbow, say) is asked for
+    /// again, unchanged, every step: the arm stays where it is for the rest of the run.
+    /// With it, the arm moves as far as its limits allow and the next step plans from
+    /// there. Default true.
+    pub closest: bool,
+}
+
+impl Default for BackoffConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            fractions: vec![0.5, 0.25],
+            closest: true,
+        }
+    }
+}
+
+impl BackoffConfig {
+    /// The paper's behaviour: no back-off.
+    pub fn paper() -> Self {
+        Self {
+            enabled: false,
+            ..Self::default()
+        }
+    }
+
+    pub(crate) fn validate(&self) -> Result<(), PlannerError> {
+        let mut previous = 1.0;
+        for &f in &self.fractions {
+            if !(f.is_finite() && f > 0.0 && f < previous) {
+                return Err(PlannerError::InvalidConfig {
+                    field: "backoff.fractions",
+                    reason: format!(
+                        "{:?}: each fraction must lie in (0, 1) and below the one before",
+                        self.fractions
+                    ),
+                });
+            }
+            previous = f;
+        }
+        Ok(())
+    }
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            step_s: 0.05,
+            target_hold_s: None,
+            robot_margin_m: 0.05,
+            target_exclusion_radius_m: 0.15,
+            joint_history_tolerance_ms: 30.0,
+            joint_history_len: 64,
+            map: MapConfig::default(),
+            sdf: SdfConfig::default(),
+            optimizer: OptimizerConfig::default(),
+            ik: StepIkConfig::default(),
+            backoff: BackoffConfig::default(),
+            target_gate: crate::target::TargetGateConfig::default(),
+            prediction_horizon_s: 0.0,
+            prediction_baseline_s: 0.2,
+        }
     }
 }
 

@@ -12,38 +12,37 @@
 //! - [`predict`]: a distance field predicted ahead from its own change (F_occl may read it;
 //!   off by default).
 //! - [`optimizer`]: [`Optimizer::solve`], SLSQP or PANOC.
+//! - [`realtime`]: the real-time policy around a step (when to step, which inputs are
+//!   fresh, clock correction, the braking hold, the status line).
 //! - [`target`]: the target gate, which turns away sightings that do not fit the predicted
 //!   target position.
 
 pub mod config;
+pub mod error;
 pub mod optimizer;
 pub mod pose;
 pub mod predict;
 pub mod reach;
+pub mod realtime;
 pub mod rescale;
 pub mod step;
 pub mod target;
 pub mod terms;
 
-pub use config::{OptimizerConfig, SolverKind, UConfiguration};
+pub use config::{BackoffConfig, OptimizerConfig, PlannerConfig, SolverKind, UConfiguration};
+pub use error::{OptimizerError, PlannerError};
 pub use optimizer::{Objective, Optimizer, OptimizerOutput, SolveStatus};
 pub use pose::{PoseGradient, apply_delta};
 pub use reach::ReachabilityScore;
+pub use realtime::{
+    ClockEstimate, FusionCost, RealTimeConfig, StatusSummary, StepClock, Trigger, hold_command,
+};
 pub use rescale::Cubic;
+pub use sightline_perception::DepthInput;
+pub use sightline_robot::CameraMount;
 pub use step::{
-    BackoffConfig, CameraMount, Command, DepthInput, FrameRejection, MapUpdate, Planner,
-    PlannerConfig, PlannerError, StepIkOutcome, StepInput, StepOutput, StepTimings, TargetSighting,
+    Command, FrameRejection, MapUpdate, Planner, StepIkOutcome, StepInput, StepOutput, StepTimings,
+    TargetSighting,
 };
 pub use target::{TargetGate, TargetGateConfig, TargetRejection};
 pub use terms::TermValues;
-
-/// What can go wrong before or while optimising.
-#[derive(Debug, thiserror::Error)]
-pub enum OptimizerError {
-    #[error("invalid optimiser configuration: {field}: {reason}")]
-    InvalidConfig { field: &'static str, reason: String },
-    #[error("{what} is not finite")]
-    NonFinite { what: &'static str },
-    #[error("F_reach is switched on but no reachability score was given")]
-    MissingReachability,
-}

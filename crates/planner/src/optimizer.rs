@@ -9,8 +9,8 @@ use optimization_engine::{Problem, SolverError};
 use serde::Serialize;
 use sightline_robot::DistanceField;
 
-use crate::OptimizerError;
 use crate::config::{OptimizerConfig, SolverKind};
+use crate::error::OptimizerError;
 use crate::pose::{PoseGradient, apply_delta, gradient_in_delta};
 use crate::reach::ReachabilityScore;
 use crate::terms::{self, TermValues};

@@ -14,7 +14,7 @@
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::step::PlannerError;
+use crate::error::PlannerError;
 
 /// The gate's parameters, with documented defaults; unknown keys are rejected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

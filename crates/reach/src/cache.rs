@@ -66,6 +66,21 @@ pub fn cached_path(cache_dir: Option<&Path>, chain: &ChainId, config: &BuildConf
         .join(file_name(chain, config))
 }
 
+/// The map a process reads: the file at `path` when given (an error if it was built for
+/// another robot or chain), else the cached map of `chain` under the default build
+/// configuration, built on first use and cached ([`load_or_build`]).
+pub fn load_map(
+    model: &RobotModel,
+    chain: &ChainId,
+    path: Option<&Path>,
+    progress: Progress,
+) -> Result<ReachabilityMap, ReachError> {
+    match path {
+        Some(path) => ReachabilityMap::load(path, Some(chain)),
+        None => load_or_build(None, model, chain, &BuildConfig::default(), progress),
+    }
+}
+
 /// The cached map for `chain` and `config`, built (and cached) if there is none or the
 /// cached file is unreadable or for something else. `model` must be the model `chain`
 /// was made from.

@@ -66,3 +66,30 @@ pub fn scenario_model() -> Result<RobotModel, RobotError> {
     model.set_world_from_base(scenario_world_from_base());
     Ok(model)
 }
+
+/// The source-tree path the shipped URDF is named by in settings and scenario files.
+pub const URDF_PATH: &str = "robots/iiwa14/iiwa14.urdf";
+
+/// The convention of every settings file: an empty `urdf` means the shipped arm. Loads the
+/// chain `options` names from the URDF file at `urdf`, or from the shipped URDF (compiled
+/// in, so it works from any directory) when `urdf` is empty.
+pub fn load_or_shipped(
+    urdf: &std::path::Path,
+    options: &crate::LoadOptions,
+) -> Result<crate::RobotModel, RobotError> {
+    if urdf.as_os_str().is_empty() {
+        crate::RobotModel::from_urdf_str(URDF, URDF_PATH, None, options)
+    } else {
+        crate::RobotModel::load(urdf, options)
+    }
+}
+
+/// The text of the URDF [`load_or_shipped`] reads (part of a reachability map's chain
+/// identity).
+pub fn urdf_text_or_shipped(urdf: &std::path::Path) -> std::io::Result<String> {
+    if urdf.as_os_str().is_empty() {
+        Ok(URDF.to_owned())
+    } else {
+        std::fs::read_to_string(urdf)
+    }
+}

@@ -42,7 +42,10 @@ pub mod iiwa14;
 pub mod kinematics;
 pub mod mesh;
 pub mod model;
+pub mod mount;
 pub mod sim_arm;
+pub mod stats;
+mod urdf;
 
 pub use collision::PairDistance;
 pub use config::{CapsuleSpec, CollisionConfig, LimitsConfig, LinkShapeOverride, RobotConfig};
@@ -53,4 +56,5 @@ pub use model::{
     CollisionRequirement, Drive, Joint, JointKind, JointLimit, Link, LinkCapsule, LoadOptions,
     RobotModel, ShapeSource,
 };
+pub use mount::CameraMount;
 pub use sim_arm::{ArmJointLimits, SimulatedArm};

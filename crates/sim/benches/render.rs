@@ -6,7 +6,7 @@
 //! `cargo bench -p sightline-sim --bench render`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sightline_sim::metrics::IkOutcome;
+use sightline_sim::metrics::IkOutcomeKind;
 use sightline_sim::{ArmCommand, Case, ScenarioFile, SimOptions, Simulation, StepReport};
 
 fn scene(width: u32, height: u32) -> Simulation {
@@ -21,7 +21,7 @@ fn scene(width: u32, height: u32) -> Simulation {
     )
     .expect("scenario loads");
     let hold = StepReport {
-        ik: IkOutcome::NotRun,
+        ik: IkOutcomeKind::NotRun,
         terms: None,
     };
     for _ in 0..30 {

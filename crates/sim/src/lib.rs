@@ -25,13 +25,15 @@ pub mod world;
 pub use detect::{
     Detection, DetectionMode, DetectorInput, GeometricDetector, MarkerDetector, Miss, SeenTag,
 };
-pub use metrics::{IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics};
+pub use metrics::{
+    IkOutcomeKind, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics,
+};
 pub use render::{DepthImage, DepthSensor, Intrinsics, Renderer, SceneView};
 pub use rendered::{RenderedDetector, RenderedError};
 pub use scenario::{Case, Overrides, ScenarioError, ScenarioFile};
 pub use shapes::{Body, Shape};
 pub use simulation::{
-    ArmCommand, CameraDetection, CameraMount, EncodedFrame, JointState, Observation, SimError,
-    SimOptions, Simulation, StepReport, load_robot,
+    ArmCommand, CameraDetection, EncodedFrame, JointState, Observation, SimError, SimOptions,
+    Simulation, StepReport, load_robot,
 };
 pub use world::{Obstacle, Target, World};

@@ -5,29 +5,11 @@
 //! and the tracking rate over the elapsed steps.
 
 use serde::{Deserialize, Serialize};
+pub use sightline_ik::IkOutcomeKind;
 use sightline_robot::Capsule;
 
 use crate::detect::Miss;
 use crate::world::Obstacle;
-
-/// The IK's outcome in one step, as the wire's `IkOutcome`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum IkOutcome {
-    Ok,
-    Unreachable,
-    Collision,
-    JointLimit,
-    DidNotConverge,
-    /// The step ran no IK (no target yet, or the planner held on purpose).
-    NotRun,
-}
-
-impl IkOutcome {
-    /// True when the IK ran and found no acceptable configuration (the arm holds).
-    pub fn is_failure(self) -> bool {
-        !matches!(self, IkOutcome::Ok | IkOutcome::NotRun)
-    }
-}
 
 /// The objective's term values at the chosen pose, as the planner reports them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -92,7 +74,7 @@ pub struct StepRecord {
     /// Whether the wrist camera's detection found the target this step, and why not.
     pub detected: bool,
     pub miss: Option<Miss>,
-    pub ik: IkOutcome,
+    pub ik: IkOutcomeKind,
     pub terms: Option<TermValues>,
     /// Nearest ground-truth obstacle distance over the step's substeps (m); `None` without
     /// obstacles.
@@ -221,7 +203,7 @@ mod tests {
     use super::*;
     use crate::shapes::{Body, Shape};
 
-    fn record(step: u32, detected: bool, ik: IkOutcome, collided: bool) -> StepRecord {
+    fn record(step: u32, detected: bool, ik: IkOutcomeKind, collided: bool) -> StepRecord {
         StepRecord {
             step,
             time_s: f64::from(step) * 0.05,
@@ -243,13 +225,13 @@ mod tests {
         let mut recorder = MetricsRecorder::new();
         for step in 0..10 {
             let ik = if step % 5 == 0 {
-                IkOutcome::Unreachable
+                IkOutcomeKind::Unreachable
             } else {
-                IkOutcome::Ok
+                IkOutcomeKind::Ok
             };
             assert!(recorder.record(record(step, step < 6, ik, step == 9)));
         }
-        assert!(!recorder.record(record(10, true, IkOutcome::Ok, false)));
+        assert!(!recorder.record(record(10, true, IkOutcomeKind::Ok, false)));
         let m = recorder.metrics();
         assert!(m.collided);
         assert_eq!(m.collision_step, Some(9));
@@ -263,8 +245,8 @@ mod tests {
     #[test]
     fn not_run_is_not_an_ik_failure() {
         let mut recorder = MetricsRecorder::new();
-        recorder.record(record(0, false, IkOutcome::NotRun, false));
-        recorder.record(record(1, true, IkOutcome::Collision, false));
+        recorder.record(record(0, false, IkOutcomeKind::NotRun, false));
+        recorder.record(record(1, true, IkOutcomeKind::Collision, false));
         let m = recorder.metrics();
         assert_eq!(m.ik_failures, 1);
         assert!(!m.collided);

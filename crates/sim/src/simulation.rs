@@ -10,16 +10,17 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
-use serde::{Deserialize, Serialize};
+use sightline_perception::DepthInput;
 use sightline_perception::{DepthCodec, DepthEncoder, PinholeIntrinsics, RangeLimits};
-use sightline_robot::{Capsule, RobotError, RobotModel, SimulatedArm};
+use sightline_robot::{CameraMount, Capsule, RobotError, RobotModel, SimulatedArm};
 
 use crate::detect::{
     CameraView, Detection, DetectionMode, DetectorInput, GeometricDetector, MarkerDetector, Miss,
     target_visibility,
 };
 use crate::metrics::{
-    IkOutcome, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics, nearest_obstacle,
+    IkOutcomeKind, MetricsRecorder, RenderedStep, StepRecord, TermValues, TestMetrics,
+    nearest_obstacle,
 };
 use crate::render::{DepthSensor, Renderer, SceneView, look_at};
 use crate::rendered::{RenderedDetector, RenderedError};
@@ -44,28 +45,12 @@ pub enum SimError {
     Rendered(#[from] RenderedError),
 }
 
-/// Where a camera is, as the wire's `CameraMount` says it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum CameraMount {
-    /// Fixed in the world.
-    World { world_from_camera: Isometry3<f64> },
-    /// On a robot link: the pose comes from forward kinematics of the joint state at the
-    /// frame's stamp.
-    RobotLink {
-        link: String,
-        link_from_camera: Isometry3<f64>,
-    },
-}
-
-impl CameraMount {
-    /// The mount a scenario's camera spec describes, with the model's index of the link
-    /// it rides on (`None` for a world-fixed camera); `Err(link)` when the model has no
-    /// link of that name.
-    pub fn from_spec(
-        spec: &MountSpec,
-        model: &RobotModel,
-    ) -> Result<(CameraMount, Option<usize>), String> {
-        Ok(match spec {
+impl MountSpec {
+    /// The mount this spec describes, with the model's index of the link it rides on
+    /// (`None` for a world-fixed camera); `Err(link)` when the model has no link of that
+    /// name.
+    pub fn to_mount(&self, model: &RobotModel) -> Result<(CameraMount, Option<usize>), String> {
+        Ok(match self {
             MountSpec::World {
                 position_m,
                 look_at_m,
@@ -104,6 +89,22 @@ pub struct EncodedFrame {
     pub codec: DepthCodec,
     pub payload: Vec<u8>,
     pub mount: CameraMount,
+}
+
+impl EncodedFrame {
+    /// The frame as the map takes it.
+    pub fn as_input(&self) -> DepthInput<'_> {
+        DepthInput {
+            camera_id: &self.camera_id,
+            stamp_ns: self.stamp_ns,
+            intrinsics: self.intrinsics,
+            depth_scale_m: self.depth_scale_m,
+            range: self.range,
+            codec: self.codec,
+            payload: &self.payload,
+            mount: &self.mount,
+        }
+    }
 }
 
 /// The arm's measured state, as the wire's `JointState`.
@@ -150,7 +151,7 @@ pub enum ArmCommand {
 /// What the controller reports about its step, for the metrics and the trace.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
-    pub ik: IkOutcome,
+    pub ik: IkOutcomeKind,
     pub terms: Option<TermValues>,
 }
 
@@ -283,12 +284,12 @@ impl Simulation {
             .enumerate()
         {
             let (mount, link_index) =
-                CameraMount::from_spec(&spec.mount, &model).map_err(|link| {
-                    SimError::UnknownMountLink {
+                spec.mount
+                    .to_mount(&model)
+                    .map_err(|link| SimError::UnknownMountLink {
                         camera: spec.id.clone(),
                         link,
-                    }
-                })?;
+                    })?;
             if index == 0 && link_index.is_some() {
                 wrist = cameras.len();
             }
@@ -364,17 +365,10 @@ impl Simulation {
 
     fn world_from_camera(&self, camera: usize) -> Isometry3<f64> {
         let cam = &self.cameras[camera];
-        match (&cam.mount, cam.link_index) {
-            (CameraMount::World { world_from_camera }, _) => *world_from_camera,
-            (
-                CameraMount::RobotLink {
-                    link_from_camera, ..
-                },
-                Some(link),
-            ) => self.link_poses[link] * link_from_camera,
-            // Construction gives every robot-mounted camera its link.
-            (CameraMount::RobotLink { .. }, None) => Isometry3::identity(),
-        }
+        // Construction gives every robot-mounted camera its link.
+        cam.mount
+            .world_from_camera(cam.link_index, &self.link_poses)
+            .unwrap_or_else(Isometry3::identity)
     }
 
     fn stamp_ns(&self) -> i64 {

@@ -2,12 +2,12 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use sightline_perception::DepthDecoder;
-use sightline_sim::metrics::IkOutcome;
+use sightline_sim::metrics::IkOutcomeKind;
 use sightline_sim::{
     ArmCommand, Body, Case, ScenarioFile, Shape, SimOptions, Simulation, StepReport,
 };
 
-fn hold(ik: IkOutcome) -> (ArmCommand, StepReport) {
+fn hold(ik: IkOutcomeKind) -> (ArmCommand, StepReport) {
     (ArmCommand::Hold, StepReport { ik, terms: None })
 }
 
@@ -52,7 +52,7 @@ fn an_obstacle_driven_into_the_arm_counts_one_collision_at_the_right_step() {
         },
         Vector3::new(-speed, 0.0, 0.0),
     );
-    run(&mut sim, |_| hold(IkOutcome::Ok));
+    run(&mut sim, |_| hold(IkOutcomeKind::Ok));
     // Checked at the end of each 10 ms substep: the first substep ending at or after contact.
     let substep = (contact_s / 0.01).ceil() as u32;
     let expected_step = (substep - 1) / 5;
@@ -80,7 +80,7 @@ fn an_obstacle_passing_by_is_no_collision_and_its_distance_is_traced() {
         },
         Vector3::new(1.0, 0.0, 0.0),
     );
-    run(&mut sim, |_| hold(IkOutcome::Ok));
+    run(&mut sim, |_| hold(IkOutcomeKind::Ok));
     let m = sim.metrics();
     assert!(!m.collided);
     assert_eq!(m.elapsed_steps, 100);
@@ -93,7 +93,7 @@ fn an_obstacle_passing_by_is_no_collision_and_its_distance_is_traced() {
 fn tracking_rate_counts_the_steps_with_the_target_in_sight() {
     // A clear view: every step.
     let mut sim = still_world(1);
-    run(&mut sim, |_| hold(IkOutcome::Ok));
+    run(&mut sim, |_| hold(IkOutcomeKind::Ok));
     assert_eq!(sim.metrics().tracked_steps, 100);
     assert!((sim.metrics().tracking_rate - 1.0).abs() < 1e-12);
 
@@ -107,7 +107,7 @@ fn tracking_rate_counts_the_steps_with_the_target_in_sight() {
         },
         Vector3::new(1.0, 0.0, 0.0),
     );
-    run(&mut sim, |_| hold(IkOutcome::Ok));
+    run(&mut sim, |_| hold(IkOutcomeKind::Ok));
     let missed: Vec<u32> = sim
         .records()
         .iter()
@@ -122,9 +122,9 @@ fn tracking_rate_counts_the_steps_with_the_target_in_sight() {
 fn ik_failure_rate_counts_failed_steps_over_elapsed_steps() {
     let mut sim = still_world(2);
     run(&mut sim, |step| match step % 4 {
-        0 => hold(IkOutcome::Unreachable),
-        1 => hold(IkOutcome::NotRun),
-        _ => hold(IkOutcome::Ok),
+        0 => hold(IkOutcomeKind::Unreachable),
+        1 => hold(IkOutcomeKind::NotRun),
+        _ => hold(IkOutcomeKind::Ok),
     });
     let m = sim.metrics();
     assert_eq!(m.ik_failures, 25);
@@ -154,7 +154,7 @@ fn the_arm_follows_commands_within_its_velocity_limits_and_holds() {
         sim.apply(
             &command,
             StepReport {
-                ik: IkOutcome::Ok,
+                ik: IkOutcomeKind::Ok,
                 terms: None,
             },
         )
@@ -175,7 +175,7 @@ fn the_arm_follows_commands_within_its_velocity_limits_and_holds() {
         sim.apply(
             &ArmCommand::Hold,
             StepReport {
-                ik: IkOutcome::Unreachable,
+                ik: IkOutcomeKind::Unreachable,
                 terms: None,
             },
         )
@@ -237,7 +237,7 @@ fn a_seed_reproduces_its_observations_and_records() {
             sim.apply(
                 &ArmCommand::Hold,
                 StepReport {
-                    ik: IkOutcome::Ok,
+                    ik: IkOutcomeKind::Ok,
                     terms: None,
                 },
             )

@@ -16,6 +16,8 @@ use zenoh::qos::{CongestionControl, Priority};
 
 pub use zenoh;
 
+pub mod process;
+
 /// The Zenoh mode of a process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mode {

@@ -10,12 +10,12 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use sightline_perception::{DepthImage, PinholeIntrinsics, RangeLimits};
-use sightline_sim::CameraMount;
+use sightline_robot::CameraMount;
+use sightline_wire::{CameraDescription, WORLD_FRAME};
 
 use super::{Capture, FrameSource, Skip};
 use crate::inputs::SharedInputs;
 use crate::settings::AtEnd;
-use crate::wire::{CameraDescription, WORLD_FRAME};
 
 /// Why a recording cannot be played.
 #[derive(Debug, thiserror::Error)]
@@ -338,8 +338,7 @@ impl FrameSource for RecordedSource {
         Ok(Capture {
             stamp_ns: now_ns,
             image: &self.image,
-            detection: None,
-            target_edge_m: 0.0,
+            markers: None,
             capture_us: started.elapsed().as_secs_f64() * 1e6,
             detect_us: 0.0,
         })
@@ -348,12 +347,14 @@ impl FrameSource for RecordedSource {
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::Point3;
-
     use super::*;
 
+    #[cfg(feature = "sim")]
     #[test]
     fn the_example_camera_info_file_is_the_scenario_external_camera() {
+        use nalgebra::Point3;
+        use sightline_sim::render::look_at;
+
         let text = include_str!("../../config/recorded_camera_info.toml");
         let info = CameraInfoFile::from_toml(text, "example").unwrap();
         let file = sightline_sim::ScenarioFile::paper();
@@ -388,8 +389,6 @@ mod tests {
             sensor.intrinsics.fy
         );
     }
-
-    use sightline_sim::render::look_at;
 
     #[test]
     fn bad_camera_info_files_name_the_problem() {

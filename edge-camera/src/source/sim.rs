@@ -18,15 +18,15 @@ use sightline_sim::detect::CameraView;
 use sightline_sim::scenario::CameraSpec;
 use sightline_sim::world::{Stream, rng_stream};
 use sightline_sim::{
-    Body, CameraMount, Case, DepthSensor, Detection, DetectorInput, GeometricDetector,
-    MarkerDetector, RenderedDetector, RenderedError, Renderer, ScenarioFile, SceneView, SimError,
-    World,
+    Body, Case, DepthSensor, Detection, DetectorInput, GeometricDetector, MarkerDetector,
+    RenderedDetector, RenderedError, Renderer, ScenarioFile, SceneView, SimError, World,
 };
 
 use super::{Capture, FrameSource, Skip};
 use crate::inputs::{Freshness, SharedInputs};
 use crate::settings::{MarkerMode, Settings};
-use crate::wire::{CameraDescription, apply_world_state};
+use sightline_wire::CameraDescription;
+use sightline_wire::sim::{apply_world_state, marker_report};
 
 /// Why a simulated camera cannot be set up.
 #[derive(Debug, thiserror::Error)]
@@ -104,12 +104,13 @@ impl SimSource {
                 known: specs.iter().map(|s| s.id.clone()).collect(),
             })?;
         let model = sightline_sim::load_robot(file, repo_root)?;
-        let (mount, link_index) = CameraMount::from_spec(&spec.mount, &model).map_err(|link| {
-            SimSourceError::UnknownMountLink {
-                camera: spec.id.clone(),
-                link,
-            }
-        })?;
+        let (mount, link_index) =
+            spec.mount
+                .to_mount(&model)
+                .map_err(|link| SimSourceError::UnknownMountLink {
+                    camera: spec.id.clone(),
+                    link,
+                })?;
         let detector = match settings.source.sim.markers {
             MarkerMode::Geometric => Some(SimDetector::Geometric(Box::new(
                 GeometricDetector::new(file.detection.clone()),
@@ -170,17 +171,11 @@ impl SimSource {
     }
 
     fn world_from_camera(&self) -> Isometry3<f64> {
-        match (&self.description.mount, self.link_index) {
-            (CameraMount::World { world_from_camera }, _) => *world_from_camera,
-            (
-                CameraMount::RobotLink {
-                    link_from_camera, ..
-                },
-                Some(link),
-            ) => self.link_poses[link] * link_from_camera,
-            // Construction gives a robot-mounted camera its link.
-            (CameraMount::RobotLink { .. }, None) => Isometry3::identity(),
-        }
+        // Construction gives a robot-mounted camera its link.
+        self.description
+            .mount
+            .world_from_camera(self.link_index, &self.link_poses)
+            .unwrap_or_else(Isometry3::identity)
     }
 
     /// The target's detection from `world_from_camera`, when this camera detects. A
@@ -287,8 +282,8 @@ impl FrameSource for SimSource {
         Ok(Capture {
             stamp_ns: scene.world.header.stamp_ns,
             image: self.renderer.image(),
-            detection,
-            target_edge_m: self.world.target.edge_m,
+            markers: detection
+                .map(|d| marker_report(&d, &self.description.intrinsics, self.world.target.edge_m)),
             capture_us,
             detect_us,
         })

@@ -1,6 +1,5 @@
-//! Between the simulator's types and the wire's: the world's ground truth as a
-//! `WorldState` and back, camera mounts, joint states in a model's joint order, and the
-//! camera's messages.
+//! The simulator's types on the FlatBuffers wire: its world's ground truth as a
+//! `WorldState` and back, and its detections as markers.
 //!
 //! The sim node publishes with [`world_state_from_world`]; a simulated camera rebuilds the
 //! scene with [`apply_world_state`]. A `WorldState` carries the target and the moving
@@ -8,22 +7,13 @@
 //! file both sides load.
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
-use sightline_perception::{DepthCodec as Codec, PinholeIntrinsics, RangeLimits};
+use sightline_perception::PinholeIntrinsics;
 use sightline_schemas::{
-    CameraInfo, CameraMount as WireMount, DepthCodec, Header, Intrinsics, JointState, Marker,
-    MarkerDetections, MarkerFamily, MountKind, Obstacle as WireObstacle, ShapeKind, WorldState,
+    Header, Marker, MarkerFamily, Obstacle as WireObstacle, ShapeKind, WorldState,
 };
-use sightline_sim::{Body, CameraMount, Detection, Obstacle, Shape, World};
+use sightline_sim::{Body, Detection, Obstacle, Shape, World};
 
-/// The wire's name of the world frame.
-pub const WORLD_FRAME: &str = "world";
-
-/// Why a joint state does not fit the model.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum JointMismatch {
-    #[error("joint state of robot {robot:?} has no joint {joint:?}")]
-    MissingJoint { robot: String, joint: String },
-}
+use crate::fb::MarkerReport;
 
 /// A shape in the wire's convention: size.x radius (sphere, capsule), size.y half the
 /// segment length (capsule); a box's half extents.
@@ -112,127 +102,6 @@ pub fn apply_world_state(world: &mut World, state: &WorldState) {
         }));
 }
 
-/// The positions of a joint state in `names`' order (the model's), or which joint is
-/// missing. Extra joints in the message are ignored.
-pub fn positions_in_order(state: &JointState, names: &[String]) -> Result<Vec<f64>, JointMismatch> {
-    names
-        .iter()
-        .map(|name| {
-            state
-                .joint_names
-                .iter()
-                .position(|n| n == name)
-                .map(|i| state.positions[i])
-                .ok_or_else(|| JointMismatch::MissingJoint {
-                    robot: state.robot_id.clone(),
-                    joint: name.clone(),
-                })
-        })
-        .collect()
-}
-
-/// A simulator camera mount as the wire's.
-pub fn mount_to_wire(mount: &CameraMount) -> WireMount {
-    match mount {
-        CameraMount::World { world_from_camera } => WireMount {
-            kind: MountKind::World,
-            parent_frame: WORLD_FRAME.into(),
-            parent_from_camera: *world_from_camera,
-        },
-        CameraMount::RobotLink {
-            link,
-            link_from_camera,
-        } => WireMount {
-            kind: MountKind::RobotLink,
-            parent_frame: link.clone(),
-            parent_from_camera: *link_from_camera,
-        },
-    }
-}
-
-/// The wire's mount as the simulator's.
-pub fn mount_from_wire(mount: &WireMount) -> CameraMount {
-    match mount.kind {
-        MountKind::World => CameraMount::World {
-            world_from_camera: mount.parent_from_camera,
-        },
-        MountKind::RobotLink => CameraMount::RobotLink {
-            link: mount.parent_frame.clone(),
-            link_from_camera: mount.parent_from_camera,
-        },
-    }
-}
-
-pub fn codec_to_wire(codec: Codec) -> DepthCodec {
-    match codec {
-        Codec::Raw => DepthCodec::Raw,
-        Codec::Rvl => DepthCodec::Rvl,
-        Codec::Zstd => DepthCodec::Zstd,
-        Codec::RvlZstd => DepthCodec::RvlZstd,
-    }
-}
-
-pub fn codec_from_wire(codec: DepthCodec) -> Codec {
-    match codec {
-        DepthCodec::Raw => Codec::Raw,
-        DepthCodec::Rvl => Codec::Rvl,
-        DepthCodec::Zstd => Codec::Zstd,
-        DepthCodec::RvlZstd => Codec::RvlZstd,
-    }
-}
-
-pub fn intrinsics_to_wire(k: &PinholeIntrinsics) -> Intrinsics {
-    Intrinsics {
-        width: k.width,
-        height: k.height,
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx,
-        cy: k.cy,
-    }
-}
-
-pub fn intrinsics_from_wire(k: &Intrinsics) -> PinholeIntrinsics {
-    PinholeIntrinsics {
-        width: k.width,
-        height: k.height,
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx,
-        cy: k.cy,
-    }
-}
-
-/// What a camera is: what its `CameraInfo` says, less the header.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CameraDescription {
-    pub intrinsics: PinholeIntrinsics,
-    pub depth_scale_m: f64,
-    pub range: RangeLimits,
-    pub mount: CameraMount,
-    pub distortion_model: String,
-    pub distortion: Vec<f64>,
-    /// The rate the camera publishes at.
-    pub rate_hz: f64,
-}
-
-impl CameraDescription {
-    pub fn camera_info(&self, header: Header, camera_id: &str) -> CameraInfo {
-        CameraInfo {
-            header,
-            camera_id: camera_id.to_owned(),
-            intrinsics: intrinsics_to_wire(&self.intrinsics),
-            distortion_model: self.distortion_model.clone(),
-            distortion: self.distortion.clone(),
-            depth_scale_m: self.depth_scale_m,
-            min_range_m: self.range.min_m as f32,
-            max_range_m: self.range.max_m as f32,
-            rate_hz: self.rate_hz as f32,
-            mount: mount_to_wire(&self.mount),
-        }
-    }
-}
-
 /// Outward unit normals of the target cube's faces, in face-id order (the marker ids), as
 /// `sightline_sim::detect` numbers them.
 const FACE_NORMALS: [[f64; 3]; 6] = [
@@ -255,21 +124,18 @@ pub fn target_from_face(face: u32, edge_m: f64) -> Isometry3<f64> {
     Isometry3::from_parts((n * 0.5 * edge_m).into(), rotation)
 }
 
-/// A detection as the wire's `MarkerDetections`, with the fused target pose. An image
+/// A simulated detection as the wire's markers, with the fused target pose. An image
 /// detector's (the rendered detection's) markers are the tags it read: family
 /// `AprilTag36h11`, their image corners (top-left, top-right, bottom-right, bottom-left of
 /// the upright tag), their own poses (the target's pose times the tag's placement when
 /// the tag's own does not fit) and reprojection errors. A geometric detection has one
 /// marker per face read (family `SimulatedGeometric`, its corners projected from the
 /// measured pose, reprojection error 0).
-pub fn marker_detections(
-    header: Header,
-    camera_id: &str,
+pub fn marker_report(
     detection: &Detection,
     intrinsics: &PinholeIntrinsics,
     edge_m: f64,
-    detect_us: f32,
-) -> MarkerDetections {
+) -> MarkerReport {
     let mut markers = Vec::new();
     if detection.target_found && !detection.tags.is_empty() {
         for tag in &detection.tags {
@@ -317,28 +183,22 @@ pub fn marker_detections(
             }
         }
     }
-    MarkerDetections {
-        header,
-        camera_id: camera_id.to_owned(),
+    MarkerReport {
         markers,
         camera_from_target: detection
             .target_found
             .then_some(detection.camera_from_target),
-        detect_us: if detect_us.is_finite() {
-            detect_us.max(0.0)
-        } else {
-            0.0
-        },
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::Point3;
-    use sightline_schemas::WireMessage;
+    use nalgebra::{Isometry3, Point3};
+    use sightline_schemas::{MarkerDetections, WireMessage};
     use sightline_sim::{Case, ScenarioFile};
 
     use super::*;
+    use crate::fb::WORLD_FRAME;
 
     #[test]
     fn a_world_round_trips_through_world_state() {
@@ -396,44 +256,6 @@ mod tests {
     }
 
     #[test]
-    fn joint_positions_are_taken_by_name_in_the_model_order() {
-        let state = JointState {
-            header: Header::new(1, 1, "iiwa_link_0"),
-            robot_id: "iiwa".into(),
-            joint_names: vec!["b".into(), "a".into(), "extra".into()],
-            positions: vec![2.0, 1.0, 9.0],
-            velocities: vec![0.0; 3],
-            mode: sightline_schemas::BridgeMode::Running,
-            fault_reason: String::new(),
-            last_command_seq: 0,
-            commands_accepted: 0,
-            commands_dropped: 0,
-        };
-        let names = vec!["a".to_owned(), "b".to_owned()];
-        assert_eq!(positions_in_order(&state, &names), Ok(vec![1.0, 2.0]));
-        let missing = vec!["a".to_owned(), "c".to_owned()];
-        assert!(matches!(
-            positions_in_order(&state, &missing),
-            Err(JointMismatch::MissingJoint { joint, .. }) if joint == "c"
-        ));
-    }
-
-    #[test]
-    fn mounts_round_trip() {
-        for mount in [
-            CameraMount::World {
-                world_from_camera: Isometry3::translation(0.6, 1.3, 2.0),
-            },
-            CameraMount::RobotLink {
-                link: "camera_optical_frame".into(),
-                link_from_camera: Isometry3::translation(0.0, 0.0, 0.01),
-            },
-        ] {
-            assert_eq!(mount_from_wire(&mount_to_wire(&mount)), mount);
-        }
-    }
-
-    #[test]
     fn a_detection_becomes_markers_whose_corners_surround_the_projected_face_centre() {
         let k = PinholeIntrinsics::from_horizontal_fov(640, 480, 70f64.to_radians());
         // The target 1 m ahead, its −y face (id 3) towards a camera looking along +y: in
@@ -450,12 +272,9 @@ mod tests {
             tags: Vec::new(),
             reprojection_error_px: None,
         };
-        let m = marker_detections(
+        let m = marker_report(&detection, &k, 0.08).to_message(
             Header::new(5, 0, "wrist"),
             "wrist",
-            &detection,
-            &k,
-            0.08,
             3.0,
         );
         let decoded = MarkerDetections::decode(&m.encode()).unwrap();
@@ -479,14 +298,7 @@ mod tests {
         assert!((side - k.fx * 0.08 / 0.96).abs() < 1e-6, "{side}");
         assert_eq!(decoded.camera_from_target, Some(camera_from_target));
         // A miss carries no markers and no pose.
-        let missed = marker_detections(
-            Header::new(5, 1, "wrist"),
-            "wrist",
-            &Detection::missed(sightline_sim::Miss::Occluded),
-            &k,
-            0.08,
-            1.0,
-        );
+        let missed = marker_report(&Detection::missed(sightline_sim::Miss::Occluded), &k, 0.08);
         assert!(missed.markers.is_empty() && missed.camera_from_target.is_none());
     }
 }
