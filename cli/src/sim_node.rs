@@ -183,10 +183,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     )
     .map_err(CliError::usage)?;
     drop(sim);
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
+    let runtime = sightline_transport::process::runtime()
         .context("starting the runtime")
         .map_err(CliError::failure)?;
     let report = runtime.block_on(serve(&args, checked, world, scorer))?;

@@ -236,7 +236,7 @@ impl SharedInputs {
 #[cfg(test)]
 mod tests {
     use nalgebra::{Isometry3, Vector3};
-    use sightline_schemas::{BridgeMode, Header};
+    use sightline_schemas::Header;
 
     use super::*;
 
@@ -255,18 +255,12 @@ mod tests {
     }
 
     fn joints(stamp_ns: i64, q: f64) -> Vec<u8> {
-        JointState {
-            header: Header::new(stamp_ns, 0, "base"),
-            robot_id: "iiwa".into(),
-            joint_names: vec!["a".into(), "b".into()],
-            positions: vec![q, -q],
-            velocities: vec![0.0, 0.0],
-            mode: BridgeMode::Running,
-            fault_reason: String::new(),
-            last_command_seq: 0,
-            commands_accepted: 0,
-            commands_dropped: 0,
-        }
+        JointState::at_rest(
+            Header::new(stamp_ns, 0, "base"),
+            "iiwa",
+            vec!["a".into(), "b".into()],
+            vec![q, -q],
+        )
         .encode()
     }
 

@@ -141,11 +141,7 @@ fn main() -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let runtime = match sightline_transport::process::runtime() {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: starting the runtime: {e}");

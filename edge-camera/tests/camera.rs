@@ -9,8 +9,8 @@ use edge_camera::settings::{MarkerMode, Settings};
 use edge_camera::{Skip, build_camera};
 use sightline_perception::DepthCodec;
 use sightline_schemas::{
-    BridgeMode, CameraInfo, DepthFrame, Header, JointState, MarkerDetections, MarkerFamily,
-    MountKind, WireMessage,
+    CameraInfo, DepthFrame, Header, JointState, MarkerDetections, MarkerFamily, MountKind,
+    WireMessage,
 };
 use sightline_sim::{Case, ScenarioFile, SimOptions, Simulation};
 use sightline_wire::sim::world_state_from_world;
@@ -27,18 +27,12 @@ fn settings(camera: &str) -> Settings {
 
 fn joint_state(sim: &Simulation, stamp_ns: i64) -> Vec<u8> {
     let names = sim.model().dof_names();
-    JointState {
-        header: Header::new(stamp_ns, 0, "iiwa_link_0"),
-        robot_id: "iiwa".into(),
-        velocities: vec![0.0; names.len()],
-        joint_names: names,
-        positions: sim.joint_positions().to_vec(),
-        mode: BridgeMode::Running,
-        fault_reason: String::new(),
-        last_command_seq: 0,
-        commands_accepted: 0,
-        commands_dropped: 0,
-    }
+    JointState::at_rest(
+        Header::new(stamp_ns, 0, "iiwa_link_0"),
+        "iiwa",
+        names,
+        sim.joint_positions().to_vec(),
+    )
     .encode()
 }
 

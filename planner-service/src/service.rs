@@ -413,11 +413,7 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let joint_names = model.dof_names();
     let planner = Planner::new(model, settings.planner.clone(), reach).map_err(input_error)?;
 
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(runtime_error)?;
+    let runtime = sightline_transport::process::runtime().map_err(runtime_error)?;
     let session = runtime
         .block_on(args.zenoh.open(&DefaultEndpoints::hub()))
         .map_err(input_error)?;

@@ -15,7 +15,7 @@
 
 use std::process::ExitCode;
 
-use anyhow::{Context, anyhow};
+use anyhow::anyhow;
 use clap::{Parser, Subcommand};
 use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs};
 
@@ -51,11 +51,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let runtime = match sightline_transport::process::runtime() {
         Ok(r) => r,
         Err(e) => {
             eprintln!("sightline-probe: starting the runtime: {e}");
@@ -78,17 +74,6 @@ fn main() -> ExitCode {
     }
 }
 
-/// Completes on SIGINT or SIGTERM.
-pub(crate) async fn shutdown_signal() -> anyhow::Result<()> {
-    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .context("watching SIGTERM")?;
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = terminate.recv() => {}
-    }
-    Ok(())
-}
-
 async fn router(mut zenoh: ZenohArgs) -> anyhow::Result<ExitCode> {
     zenoh.mode.get_or_insert(Mode::Router);
     let session = zenoh
@@ -96,7 +81,7 @@ async fn router(mut zenoh: ZenohArgs) -> anyhow::Result<ExitCode> {
         .await
         .map_err(|e| anyhow!("{e}"))?;
     println!("sightline-probe router ready: zid {}", session.zid());
-    shutdown_signal().await?;
+    sightline_transport::process::shutdown_signal().await;
     println!("sightline-probe router stopping");
     session.close().await.map_err(|e| anyhow!("{e}"))?;
     Ok(ExitCode::SUCCESS)

@@ -9,7 +9,7 @@ use anyhow::anyhow;
 use sightline_schemas::{BridgeMode, JointState, Keys, PlannerStatus, WireMessage, WorldState};
 use sightline_transport::{DefaultEndpoints, Mode, ZenohArgs};
 
-use crate::shutdown_signal;
+use sightline_transport::process::shutdown_signal;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct ObserveArgs {
@@ -119,7 +119,7 @@ pub(crate) async fn observe(args: ObserveArgs) -> anyhow::Result<ExitCode> {
     loop {
         tokio::select! {
             _ = ticker.tick() => {}
-            r = &mut shutdown => { r?; break; }
+            _ = &mut shutdown => break,
         }
         let line = {
             let mut s = seen.lock().unwrap_or_else(|e| e.into_inner());

@@ -28,7 +28,8 @@ fn a_bad_alive_spec_is_a_bad_flag() {
     for spec in ["iiwa", "arm/iiwa", "bridge/a*b"] {
         let o = probe(&["health", "--alive", spec, "--timeout-ms", "100"]);
         assert_eq!(o.status.code(), Some(2), "--alive {spec}: {}", stderr(&o));
-        assert!(stderr(&o).contains(spec), "{}", stderr(&o));
+        let named = spec.rsplit('/').next().unwrap_or(spec);
+        assert!(stderr(&o).contains(named), "{}", stderr(&o));
     }
 }
 

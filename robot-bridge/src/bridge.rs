@@ -15,7 +15,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use sightline_robot::model::CollisionRequirement;
+use sightline_robot::CollisionRequirement;
 use sightline_robot::{LoadOptions, RobotConfig, RobotModel, SimulatedArm, iiwa14};
 use sightline_schemas::{BridgeMode, Header, JointState};
 

@@ -25,11 +25,7 @@ fn main() {
             }
         }
     }
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let runtime = match sightline_transport::process::runtime() {
         Ok(runtime) => runtime,
         Err(e) => {
             eprintln!("robot-bridge: starting the async runtime: {e}");

@@ -255,4 +255,56 @@ impl Check {
         self.same_len(field, values.len(), joints, "joint_names")?;
         self.finite_slice(field, values.iter())
     }
+
+    /// `joint_names`, `positions` and `velocities`: the names, then one finite value of each
+    /// per joint.
+    pub fn joints(
+        &self,
+        names: Option<flatbuffers::Vector<'_, flatbuffers::ForwardsUOffset<&str>>>,
+        positions: Option<flatbuffers::Vector<'_, f64>>,
+        velocities: Option<flatbuffers::Vector<'_, f64>>,
+    ) -> Result<JointVectors, WireError> {
+        let names = self.joint_names("joint_names", names)?;
+        let n = names.len();
+        let positions = self.joint_values("positions", positions, n)?;
+        let velocities = self.joint_values("velocities", velocities, n)?;
+        Ok((names, positions, velocities))
+    }
+
+    /// `min_range_m` and `max_range_m`: non-negative, the maximum above the minimum.
+    pub fn range(&self, min_range_m: f32, max_range_m: f32) -> Result<(f32, f32), WireError> {
+        let min_range_m = self.non_negative_f32("min_range_m", min_range_m)?;
+        let max_range_m = self.non_negative_f32("max_range_m", max_range_m)?;
+        if max_range_m <= min_range_m {
+            return Err(self.invalid(
+                "max_range_m",
+                format!("({max_range_m}) is not above min_range_m ({min_range_m})"),
+            ));
+        }
+        Ok((min_range_m, max_range_m))
+    }
+}
+
+/// Joint names, positions and velocities, as read.
+pub type JointVectors = (Vec<String>, Vec<f64>, Vec<f64>);
+
+/// The offsets of joint names, positions and velocities written into `fbb`.
+pub(crate) type JointOffsets<'b> = (
+    flatbuffers::WIPOffset<flatbuffers::Vector<'b, flatbuffers::ForwardsUOffset<&'b str>>>,
+    flatbuffers::WIPOffset<flatbuffers::Vector<'b, f64>>,
+    flatbuffers::WIPOffset<flatbuffers::Vector<'b, f64>>,
+);
+
+/// Writes joint names, positions and velocities.
+pub(crate) fn joints_to_fb<'b>(
+    fbb: &mut flatbuffers::FlatBufferBuilder<'b>,
+    names: &[String],
+    positions: &[f64],
+    velocities: &[f64],
+) -> JointOffsets<'b> {
+    let names: Vec<_> = names.iter().map(|n| fbb.create_string(n)).collect();
+    let names = fbb.create_vector(&names);
+    let positions = fbb.create_vector(positions);
+    let velocities = fbb.create_vector(velocities);
+    (names, positions, velocities)
 }

@@ -454,18 +454,12 @@ async fn a_camera_fed_garbage_on_its_input_keys_counts_and_drops_it_and_keeps_pu
         .await?;
     // Garbage of every kind on both input keys: random bytes, empty, truncated and
     // bit-flipped valid buffers, the other message type, NaN-free but wrong identifiers.
-    let valid_joints = JointState {
-        header: Header::new(now_ns(), 0, "x"),
-        robot_id: ROBOT.into(),
-        joint_names: vec!["a".into()],
-        positions: vec![0.0],
-        velocities: vec![0.0],
-        mode: BridgeMode::Running,
-        fault_reason: String::new(),
-        last_command_seq: 0,
-        commands_accepted: 0,
-        commands_dropped: 0,
-    }
+    let valid_joints = JointState::at_rest(
+        Header::new(now_ns(), 0, "x"),
+        ROBOT,
+        vec!["a".into()],
+        vec![0.0],
+    )
     .encode();
     let world_key = keys.world_state();
     let joint_key = keys.robot_state(ROBOT)?;

@@ -368,9 +368,7 @@ impl LiveScorer {
 #[cfg(test)]
 mod tests {
     use nalgebra::Vector3;
-    use sightline_schemas::{
-        BridgeMode, Header, IkOutcome as WireIk, ObjectiveTerms, StageTimings,
-    };
+    use sightline_schemas::{Header, IkOutcome as WireIk, ObjectiveTerms, StageTimings};
     use sightline_sim::{Body, Case, Shape, SimOptions, Simulation};
 
     use super::*;
@@ -386,19 +384,7 @@ mod tests {
 
     fn joint_state(sim: &Simulation, q: &[f64]) -> Vec<u8> {
         let names = sim.model().dof_names();
-        JointState {
-            header: Header::new(1, 0, "iiwa_link_0"),
-            robot_id: "iiwa".into(),
-            velocities: vec![0.0; names.len()],
-            joint_names: names,
-            positions: q.to_vec(),
-            mode: BridgeMode::Running,
-            fault_reason: String::new(),
-            last_command_seq: 0,
-            commands_accepted: 0,
-            commands_dropped: 0,
-        }
-        .encode()
+        JointState::at_rest(Header::new(1, 0, "iiwa_link_0"), "iiwa", names, q.to_vec()).encode()
     }
 
     fn status(ik: WireIk) -> Vec<u8> {
@@ -510,18 +496,12 @@ mod tests {
         scorer.on_detections(&[0xff; 40]);
         let mut wrong = sim.model().dof_names();
         wrong[0] = "nope".into();
-        let bad_names = JointState {
-            header: Header::new(1, 0, "x"),
-            robot_id: "iiwa".into(),
-            velocities: vec![0.0; wrong.len()],
-            positions: vec![0.0; wrong.len()],
-            joint_names: wrong,
-            mode: BridgeMode::Running,
-            fault_reason: String::new(),
-            last_command_seq: 0,
-            commands_accepted: 0,
-            commands_dropped: 0,
-        }
+        let bad_names = JointState::at_rest(
+            Header::new(1, 0, "x"),
+            "iiwa",
+            wrong.clone(),
+            vec![0.0; wrong.len()],
+        )
         .encode();
         scorer.on_joint_state(&bad_names, 0);
         let q = sim.joint_positions().to_vec();

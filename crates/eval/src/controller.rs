@@ -11,16 +11,8 @@ use sightline_planner::config::UConfiguration;
 use sightline_sim::metrics::IkOutcomeKind;
 use sightline_sim::{ArmCommand, Case, Observation, Simulation, StepReport};
 
-/// Time each stage of one control step took (µs), as the wire's `StageTimings`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct StageTimings {
-    pub decode_us: f64,
-    pub fusion_us: f64,
-    pub sdf_us: f64,
-    pub optimize_us: f64,
-    pub ik_us: f64,
-    pub total_us: f64,
-}
+/// Time each stage of one control step took (µs): the planner's own record.
+pub use sightline_planner::StepTimings;
 
 /// What a planner did inside one step beyond the metrics: whether the IK met the
 /// optimiser's full step, and what share of it was commanded (the back-off).
@@ -46,7 +38,7 @@ pub struct StepDiagnostics {
 pub struct ControlOutput {
     pub command: ArmCommand,
     pub report: StepReport,
-    pub timings: StageTimings,
+    pub timings: StepTimings,
     pub diagnostics: StepDiagnostics,
 }
 
@@ -59,7 +51,7 @@ impl ControlOutput {
                 ik: IkOutcomeKind::NotRun,
                 terms: None,
             },
-            timings: StageTimings::default(),
+            timings: StepTimings::default(),
             diagnostics: StepDiagnostics::default(),
         }
     }
@@ -144,7 +136,7 @@ impl Controller for ScriptedSweep {
                 ik: IkOutcomeKind::NotRun,
                 terms: None,
             },
-            timings: StageTimings::default(),
+            timings: StepTimings::default(),
             diagnostics: StepDiagnostics::default(),
         })
     }

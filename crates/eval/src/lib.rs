@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 pub use controller::{
     ControlOutput, Controller, ControllerError, ControllerFactory, HoldStill, HoldStillFactory,
-    ScriptedSweep, ScriptedSweepFactory, StageTimings, StepDiagnostics, TestSpec,
+    ScriptedSweep, ScriptedSweepFactory, StepDiagnostics, StepTimings, TestSpec,
 };
 pub use planner::{
     CommandMode, PlannerController, PlannerFactory, ReachProvider, load_reach_map, reach_provider,

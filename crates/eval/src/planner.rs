@@ -21,8 +21,7 @@ use sightline_sim::metrics::TermValues;
 use sightline_sim::{ArmCommand, Observation, Simulation, StepReport};
 
 use crate::controller::{
-    ControlOutput, Controller, ControllerError, ControllerFactory, StageTimings, StepDiagnostics,
-    TestSpec,
+    ControlOutput, Controller, ControllerError, ControllerFactory, StepDiagnostics, TestSpec,
 };
 
 /// Makes a reachability score for a planner (shared, loaded once by the caller).
@@ -206,14 +205,7 @@ impl Controller for PlannerController {
             command,
             report,
             diagnostics,
-            timings: StageTimings {
-                decode_us: t.decode_us,
-                fusion_us: t.fusion_us,
-                sdf_us: t.sdf_us,
-                optimize_us: t.optimize_us,
-                ik_us: t.ik_us,
-                total_us: t.total_us,
-            },
+            timings: t,
         })
     }
 }

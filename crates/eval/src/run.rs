@@ -11,7 +11,7 @@ use sightline_sim::metrics::{StepRecord, TestMetrics};
 use sightline_sim::{Case, ScenarioFile, SimError, SimOptions, Simulation};
 
 use crate::controller::{
-    ControllerError, ControllerFactory, StageTimings, StepDiagnostics, TestSpec,
+    ControllerError, ControllerFactory, StepDiagnostics, StepTimings, TestSpec,
 };
 
 /// Errors of an evaluation run.
@@ -77,7 +77,7 @@ impl EvalPlan {
 /// rendering and encoding. Not part of any result's equality.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TestTimings {
-    pub stages: Vec<StageTimings>,
+    pub stages: Vec<StepTimings>,
     pub render_us: Vec<f64>,
     pub encode_us: Vec<f64>,
     /// The wrist camera's detection (with rendered detection: making the image and

@@ -153,6 +153,27 @@ fn check(field: &'static str, value: f64, ok: bool) -> Result<(), IkError> {
     }
 }
 
+/// The settings both solvers share.
+fn check_shared(
+    capsule_sample_spacing_m: f64,
+    rotation_weight_m_per_rad: f64,
+    min_damping: f64,
+    error_damping: f64,
+) -> Result<(), IkError> {
+    check(
+        "capsule_sample_spacing_m",
+        capsule_sample_spacing_m,
+        capsule_sample_spacing_m > 0.0,
+    )?;
+    check(
+        "rotation_weight_m_per_rad",
+        rotation_weight_m_per_rad,
+        rotation_weight_m_per_rad > 0.0,
+    )?;
+    check("min_damping", min_damping, min_damping > 0.0)?;
+    check("error_damping", error_damping, error_damping >= 0.0)
+}
+
 impl StepIkConfig {
     pub fn validate(&self) -> Result<(), IkError> {
         check(
@@ -192,21 +213,11 @@ impl StepIkConfig {
             self.activation_distance_m,
             self.activation_distance_m >= 0.0,
         )?;
-        check(
-            "capsule_sample_spacing_m",
+        check_shared(
             self.capsule_sample_spacing_m,
-            self.capsule_sample_spacing_m > 0.0,
-        )?;
-        check(
-            "rotation_weight_m_per_rad",
             self.rotation_weight_m_per_rad,
-            self.rotation_weight_m_per_rad > 0.0,
-        )?;
-        check("min_damping", self.min_damping, self.min_damping > 0.0)?;
-        check(
-            "error_damping",
+            self.min_damping,
             self.error_damping,
-            self.error_damping >= 0.0,
         )?;
         check(
             "continuity_weight",
@@ -271,21 +282,11 @@ impl RestartIkConfig {
         )?;
         check("self_margin_m", self.self_margin_m, true)?;
         check("environment_margin_m", self.environment_margin_m, true)?;
-        check(
-            "capsule_sample_spacing_m",
+        check_shared(
             self.capsule_sample_spacing_m,
-            self.capsule_sample_spacing_m > 0.0,
-        )?;
-        check(
-            "rotation_weight_m_per_rad",
             self.rotation_weight_m_per_rad,
-            self.rotation_weight_m_per_rad > 0.0,
-        )?;
-        check("min_damping", self.min_damping, self.min_damping > 0.0)?;
-        check(
-            "error_damping",
+            self.min_damping,
             self.error_damping,
-            self.error_damping >= 0.0,
         )?;
         Ok(())
     }

@@ -62,28 +62,27 @@ impl RealTimeConfig {
 
     /// `Err(age_ns)` when a frame stamped `stamp_ns` is too old to fuse at `now_ns`.
     pub fn frame_fresh(&self, now_ns: i64, stamp_ns: i64) -> Result<(), i64> {
-        let age = now_ns - stamp_ns;
-        if age > ms_to_ns(self.max_frame_age_ms) {
-            Err(age)
-        } else {
-            Ok(())
-        }
+        within(now_ns - stamp_ns, self.max_frame_age_ms)
     }
 
     /// `Err(age_ns)` when a joint state received at `received_ns` is too old to command
     /// from at `now_ns` (the bridge's watchdog will stop the arm).
     pub fn joint_state_fresh(&self, now_ns: i64, received_ns: i64) -> Result<(), i64> {
-        let age = now_ns - received_ns;
-        if age > ms_to_ns(self.max_joint_state_age_ms) {
-            Err(age)
-        } else {
-            Ok(())
-        }
+        within(now_ns - received_ns, self.max_joint_state_age_ms)
     }
 }
 
 fn ms_to_ns(ms: f64) -> i64 {
     (ms * 1e6) as i64
+}
+
+/// `Err(age_ns)` when `age_ns` is past `limit_ms`.
+fn within(age_ns: i64, limit_ms: f64) -> Result<(), i64> {
+    if age_ns > ms_to_ns(limit_ms) {
+        Err(age_ns)
+    } else {
+        Ok(())
+    }
 }
 
 /// When steps are due: on the clock, or (frame trigger) half a period after the last one

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sightline_ik::{IkOutcome, IkOutcomeKind, StepIk};
 use sightline_perception::{
     CameraFrame, DepthDecoder, DepthImage, DepthInput, Exclusion, JointHistory, OccupancyMap,
@@ -98,7 +98,7 @@ impl StepIkOutcome {
 }
 
 /// Wall-clock time of each stage, microseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepTimings {
     pub decode_us: f64,
     pub fusion_us: f64,
@@ -409,16 +409,8 @@ impl Planner {
             };
             let world_from_camera = self.world_from_camera(frame.mount, &q_then)?;
             self.model.fk_all_in_world(&q_then, &mut self.fk_scratch)?;
-            self.capsule_scratch.resize(
-                self.model.num_capsules(),
-                Capsule {
-                    a: Point3::origin(),
-                    b: Point3::origin(),
-                    radius_m: 0.0,
-                },
-            );
             self.model
-                .pose_capsules(&self.fk_scratch, &mut self.capsule_scratch)?;
+                .pose_capsules_into(&self.fk_scratch, &mut self.capsule_scratch)?;
             let depth = match DepthImage::new(
                 frame.intrinsics.width,
                 frame.intrinsics.height,

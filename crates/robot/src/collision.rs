@@ -26,6 +26,24 @@ impl RobotModel {
         self.capsules.len()
     }
 
+    /// [`RobotModel::pose_capsules`] into `capsules`, first sized to the model's capsules
+    /// (allocation-free once it has been).
+    pub fn pose_capsules_into(
+        &self,
+        frame_from_links: &[Isometry3<f64>],
+        capsules: &mut Vec<Capsule>,
+    ) -> Result<(), RobotError> {
+        capsules.resize(
+            self.capsules.len(),
+            Capsule {
+                a: Point3::origin(),
+                b: Point3::origin(),
+                radius_m: 0.0,
+            },
+        );
+        self.pose_capsules(frame_from_links, capsules)
+    }
+
     /// Poses every capsule with the given link poses (from [`RobotModel::fk_all`] or
     /// [`RobotModel::fk_all_in_world`]); the capsules come out in the poses' frame.
     /// Allocation-free.

@@ -10,7 +10,8 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 use crate::config::RobotConfig;
 use crate::error::RobotError;
-use crate::model::{LoadOptions, RobotModel};
+use crate::model::RobotModel;
+use crate::urdf::LoadOptions;
 
 /// The URDF text of `robots/iiwa14/iiwa14.urdf`.
 pub const URDF: &str = include_str!("../../../robots/iiwa14/iiwa14.urdf");

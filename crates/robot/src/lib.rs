@@ -52,9 +52,7 @@ pub use config::{CapsuleSpec, CollisionConfig, LimitsConfig, LinkShapeOverride, 
 pub use error::{LoadWarning, RobotError};
 pub use field::{DistanceField, NoObstacles};
 pub use geometry::Capsule;
-pub use model::{
-    CollisionRequirement, Drive, Joint, JointKind, JointLimit, Link, LinkCapsule, LoadOptions,
-    RobotModel, ShapeSource,
-};
+pub use model::{Drive, Joint, JointKind, JointLimit, Link, LinkCapsule, RobotModel, ShapeSource};
 pub use mount::CameraMount;
 pub use sim_arm::{ArmJointLimits, SimulatedArm};
+pub use urdf::{CollisionRequirement, LoadOptions};

@@ -19,8 +19,6 @@ use nalgebra::{Isometry3, Unit, Vector3};
 use crate::error::{LoadWarning, RobotError};
 use crate::geometry::Capsule;
 
-pub use crate::urdf::{CollisionRequirement, LoadOptions};
-
 /// The kinds of joint a chain can hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JointKind {

@@ -170,7 +170,7 @@ pub trait MarkerDetector {
 }
 
 /// Outward unit normals of the target's faces, in face-id order.
-pub(crate) const FACE_NORMALS: [[f64; 3]; 6] = [
+pub const FACE_NORMALS: [[f64; 3]; 6] = [
     [1.0, 0.0, 0.0],
     [-1.0, 0.0, 0.0],
     [0.0, 1.0, 0.0],

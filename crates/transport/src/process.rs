@@ -54,6 +54,15 @@ pub fn shutdown_signal() -> impl std::future::Future<Output = Shutdown> + Send {
     }
 }
 
+/// The multi-threaded Tokio runtime every Sightline process runs on: two workers (the
+/// machines it targets have few cores, and the real-time loops run on their own threads).
+pub fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+}
+
 /// Lets a repeated message through when its reason changes, and otherwise at most once per
 /// period, counting what it held back.
 #[derive(Debug, Clone)]

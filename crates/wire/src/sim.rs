@@ -11,6 +11,7 @@ use sightline_perception::PinholeIntrinsics;
 use sightline_schemas::{
     Header, Marker, MarkerFamily, Obstacle as WireObstacle, ShapeKind, WorldState,
 };
+use sightline_sim::detect::FACE_NORMALS;
 use sightline_sim::{Body, Detection, Obstacle, Shape, World};
 
 use crate::fb::MarkerReport;
@@ -101,17 +102,6 @@ pub fn apply_world_state(world: &mut World, state: &WorldState) {
             nominal_speed_m_per_s: o.linear_velocity_m_per_s.norm(),
         }));
 }
-
-/// Outward unit normals of the target cube's faces, in face-id order (the marker ids), as
-/// `sightline_sim::detect` numbers them.
-const FACE_NORMALS: [[f64; 3]; 6] = [
-    [1.0, 0.0, 0.0],
-    [-1.0, 0.0, 0.0],
-    [0.0, 1.0, 0.0],
-    [0.0, -1.0, 0.0],
-    [0.0, 0.0, 1.0],
-    [0.0, 0.0, -1.0],
-];
 
 /// `target_from_marker` for face `face` of a cube of edge `edge_m`: the marker's z axis is
 /// the face's outward normal, at the face's centre.

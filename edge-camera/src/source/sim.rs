@@ -202,16 +202,8 @@ impl SimSource {
 
     fn pose_arm(&mut self, joints: &[f64]) -> Result<(), RobotError> {
         self.model.fk_all_in_world(joints, &mut self.link_poses)?;
-        self.capsules.resize(
-            self.model.num_capsules(),
-            Capsule {
-                a: Point3::origin(),
-                b: Point3::origin(),
-                radius_m: 0.0,
-            },
-        );
         self.model
-            .pose_capsules(&self.link_poses, &mut self.capsules)
+            .pose_capsules_into(&self.link_poses, &mut self.capsules)
     }
 }
 

@@ -108,14 +108,7 @@ impl WireMessage for CameraInfo {
             "mount.parent_from_camera",
             check.required("mount.parent_from_camera", mount.parent_from_camera())?,
         )?;
-        let min_range_m = check.non_negative_f32("min_range_m", m.min_range_m())?;
-        let max_range_m = check.non_negative_f32("max_range_m", m.max_range_m())?;
-        if max_range_m <= min_range_m {
-            return Err(check.invalid(
-                "max_range_m",
-                format!("({max_range_m}) is not above min_range_m ({min_range_m})"),
-            ));
-        }
+        let (min_range_m, max_range_m) = check.range(m.min_range_m(), m.max_range_m())?;
         Ok(Self {
             header: Header::read(check, m.header())?,
             camera_id: check.id("camera_id", m.camera_id())?,

@@ -32,14 +32,8 @@ impl WireMessage for JointCommand {
     fn write(&self, fbb: &mut FlatBufferBuilder<'_>) {
         let header = self.header.write(fbb);
         let planner_id = fbb.create_string(&self.planner_id);
-        let names: Vec<_> = self
-            .joint_names
-            .iter()
-            .map(|n| fbb.create_string(n))
-            .collect();
-        let names = fbb.create_vector(&names);
-        let positions = fbb.create_vector(&self.positions);
-        let velocities = fbb.create_vector(&self.velocities);
+        let (names, positions, velocities) =
+            validate::joints_to_fb(fbb, &self.joint_names, &self.positions, &self.velocities);
         let root = fb::JointCommand::create(
             fbb,
             &fb::JointCommandArgs {
@@ -62,8 +56,8 @@ impl WireMessage for JointCommand {
         };
         let m =
             validate::root::<fb::JointCommand>(Self::NAME, Self::IDENTIFIER, Self::MAX_BYTES, buf)?;
-        let joint_names = check.joint_names("joint_names", m.joint_names())?;
-        let n = joint_names.len();
+        let (joint_names, positions, velocities) =
+            check.joints(m.joint_names(), m.positions(), m.velocities())?;
         if m.valid_until_ns() <= 0 {
             return Err(check.invalid(
                 "valid_until_ns",
@@ -79,8 +73,8 @@ impl WireMessage for JointCommand {
         Ok(Self {
             header: Header::read(check, m.header())?,
             planner_id: check.id("planner_id", m.planner_id())?,
-            positions: check.joint_values("positions", m.positions(), n)?,
-            velocities: check.joint_values("velocities", m.velocities(), n)?,
+            positions,
+            velocities,
             joint_names,
             valid_until_ns: m.valid_until_ns(),
             step: m.step(),

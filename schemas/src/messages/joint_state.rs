@@ -36,6 +36,30 @@ pub struct JointState {
     pub commands_dropped: u64,
 }
 
+impl JointState {
+    /// A running bridge's state at `positions`, at rest, before any command (what a
+    /// simulated arm or a test sends).
+    pub fn at_rest(
+        header: Header,
+        robot_id: &str,
+        joint_names: Vec<String>,
+        positions: Vec<f64>,
+    ) -> Self {
+        Self {
+            header,
+            robot_id: robot_id.to_owned(),
+            velocities: vec![0.0; positions.len()],
+            joint_names,
+            positions,
+            mode: BridgeMode::Running,
+            fault_reason: String::new(),
+            last_command_seq: 0,
+            commands_accepted: 0,
+            commands_dropped: 0,
+        }
+    }
+}
+
 impl WireMessage for JointState {
     const NAME: &'static str = "JointState";
     const IDENTIFIER: &'static str = fb::JOINT_STATE_IDENTIFIER;
@@ -44,14 +68,8 @@ impl WireMessage for JointState {
     fn write(&self, fbb: &mut FlatBufferBuilder<'_>) {
         let header = self.header.write(fbb);
         let robot_id = fbb.create_string(&self.robot_id);
-        let names: Vec<_> = self
-            .joint_names
-            .iter()
-            .map(|n| fbb.create_string(n))
-            .collect();
-        let names = fbb.create_vector(&names);
-        let positions = fbb.create_vector(&self.positions);
-        let velocities = fbb.create_vector(&self.velocities);
+        let (names, positions, velocities) =
+            validate::joints_to_fb(fbb, &self.joint_names, &self.positions, &self.velocities);
         let reason = fbb.create_string(&self.fault_reason);
         let root = fb::JointState::create(
             fbb,
@@ -77,13 +95,13 @@ impl WireMessage for JointState {
         };
         let m =
             validate::root::<fb::JointState>(Self::NAME, Self::IDENTIFIER, Self::MAX_BYTES, buf)?;
-        let joint_names = check.joint_names("joint_names", m.joint_names())?;
-        let n = joint_names.len();
+        let (joint_names, positions, velocities) =
+            check.joints(m.joint_names(), m.positions(), m.velocities())?;
         Ok(Self {
             header: Header::read(check, m.header())?,
             robot_id: check.id("robot_id", m.robot_id())?,
-            positions: check.joint_values("positions", m.positions(), n)?,
-            velocities: check.joint_values("velocities", m.velocities(), n)?,
+            positions,
+            velocities,
             joint_names,
             mode: BridgeMode::from_fb(check, "mode", m.mode())?,
             fault_reason: check.text("fault_reason", m.fault_reason())?,
