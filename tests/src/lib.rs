@@ -336,16 +336,8 @@ impl Service {
 
     /// (VmRSS, VmHWM) in kB from `/proc/<pid>/status`, while it runs.
     pub fn resident_memory_kb(&self) -> anyhow::Result<(u64, u64)> {
-        let path = format!("/proc/{}/status", self.pid());
-        let status = std::fs::read_to_string(&path).with_context(|| format!("reading {path}"))?;
-        let field = |name: &str| -> anyhow::Result<u64> {
-            status
-                .lines()
-                .find_map(|l| l.strip_prefix(name))
-                .and_then(|rest| rest.trim().trim_end_matches("kB").trim().parse().ok())
-                .ok_or_else(|| anyhow!("{path} has no {name}"))
-        };
-        Ok((field("VmRSS:")?, field("VmHWM:")?))
+        sightline_transport::process::memory_kb(Some(self.pid()))
+            .ok_or_else(|| anyhow!("/proc/{}/status has no VmRSS/VmHWM", self.pid()))
     }
 }
 
