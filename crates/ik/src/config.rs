@@ -142,6 +142,10 @@ impl Default for RestartIkConfig {
     }
 }
 
+fn positive(field: &'static str, value: f64) -> Result<(), IkError> {
+    check(field, value, value > 0.0)
+}
+
 fn check(field: &'static str, value: f64, ok: bool) -> Result<(), IkError> {
     if value.is_finite() && ok {
         Ok(())
@@ -160,42 +164,18 @@ fn check_shared(
     min_damping: f64,
     error_damping: f64,
 ) -> Result<(), IkError> {
-    check(
-        "capsule_sample_spacing_m",
-        capsule_sample_spacing_m,
-        capsule_sample_spacing_m > 0.0,
-    )?;
-    check(
-        "rotation_weight_m_per_rad",
-        rotation_weight_m_per_rad,
-        rotation_weight_m_per_rad > 0.0,
-    )?;
-    check("min_damping", min_damping, min_damping > 0.0)?;
+    positive("capsule_sample_spacing_m", capsule_sample_spacing_m)?;
+    positive("rotation_weight_m_per_rad", rotation_weight_m_per_rad)?;
+    positive("min_damping", min_damping)?;
     check("error_damping", error_damping, error_damping >= 0.0)
 }
 
 impl StepIkConfig {
     pub fn validate(&self) -> Result<(), IkError> {
-        check(
-            "position_tolerance_m",
-            self.position_tolerance_m,
-            self.position_tolerance_m > 0.0,
-        )?;
-        check(
-            "rotation_tolerance_rad",
-            self.rotation_tolerance_rad,
-            self.rotation_tolerance_rad > 0.0,
-        )?;
-        check(
-            "converged_position_m",
-            self.converged_position_m,
-            self.converged_position_m > 0.0,
-        )?;
-        check(
-            "converged_rotation_rad",
-            self.converged_rotation_rad,
-            self.converged_rotation_rad > 0.0,
-        )?;
+        positive("position_tolerance_m", self.position_tolerance_m)?;
+        positive("rotation_tolerance_rad", self.rotation_tolerance_rad)?;
+        positive("converged_position_m", self.converged_position_m)?;
+        positive("converged_rotation_rad", self.converged_rotation_rad)?;
         check(
             "max_iterations",
             self.max_iterations as f64,
@@ -250,16 +230,8 @@ impl StepIkConfig {
 
 impl RestartIkConfig {
     pub fn validate(&self) -> Result<(), IkError> {
-        check(
-            "position_tolerance_m",
-            self.position_tolerance_m,
-            self.position_tolerance_m > 0.0,
-        )?;
-        check(
-            "rotation_tolerance_rad",
-            self.rotation_tolerance_rad,
-            self.rotation_tolerance_rad > 0.0,
-        )?;
+        positive("position_tolerance_m", self.position_tolerance_m)?;
+        positive("rotation_tolerance_rad", self.rotation_tolerance_rad)?;
         check(
             "max_iterations_per_attempt",
             self.max_iterations_per_attempt as f64,
@@ -275,11 +247,7 @@ impl RestartIkConfig {
             self.max_attempts as f64,
             self.max_attempts > 0,
         )?;
-        check(
-            "time_budget_s",
-            self.time_budget_s,
-            self.time_budget_s > 0.0,
-        )?;
+        positive("time_budget_s", self.time_budget_s)?;
         check("self_margin_m", self.self_margin_m, true)?;
         check("environment_margin_m", self.environment_margin_m, true)?;
         check_shared(
