@@ -3,18 +3,14 @@
 
 #![allow(clippy::unwrap_used)] // test helpers: a panic is a failed test
 
+mod common;
+
 use std::path::PathBuf;
-use std::process::Command;
+
+use common::{expect_success, sightline};
 
 fn fixture() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/depth_room_160x120.png")
-}
-
-fn sightline(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_sightline"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]
@@ -28,11 +24,7 @@ fn bench_reports_every_codec_lossless_as_json() {
         "--repeat",
         "3",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    expect_success(&out);
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let file = &report["files"][0];
     assert_eq!(

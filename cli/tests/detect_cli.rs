@@ -1,19 +1,15 @@
 //! `sightline detect`, run as the real binary: a foreign tag image, a rendered cube with a
 //! layout, and bad input (exit status 2, a clear message, no panic).
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+use common::{expect_success, sightline};
 
 use sightline_fiducial::{
     CameraIntrinsics, Exposure, RenderOptions, TargetLayout, facing_camera, render_target,
 };
-
-fn sightline(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sightline"))
-        .args(args)
-        .output()
-        .expect("the sightline binary runs")
-}
 
 fn fixture() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -38,11 +34,7 @@ fn a_foreign_tag_image_prints_its_id_corners_and_pose_as_json() {
     let mut args = vec!["detect", "--image", &image, "--tag-size", "0.16", "--json"];
     args.extend(INTRINSICS);
     let out = sightline(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    expect_success(&out);
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     let tags = report["tags"].as_array().expect("tags");
     assert_eq!(tags.len(), 1);
@@ -94,11 +86,7 @@ fn a_rendered_cube_with_its_layout_gives_the_target_pose() {
     ];
     args.extend(INTRINSICS);
     let out = sightline(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    expect_success(&out);
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     let t = &report["target"]["translation_m"];
     let found: Vec<f64> = (0..3).map(|k| t[k].as_f64().expect("number")).collect();

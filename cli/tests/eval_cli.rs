@@ -6,20 +6,37 @@ fn sightline() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sightline"))
 }
 
+/// The run's stdout, once it is known to have succeeded.
+fn succeeded(output: &std::process::Output) -> String {
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    stdout
+}
+
+/// `sightline eval` of the held arm on `case`, every configuration.
+fn eval_hold(case: &str) -> Command {
+    let mut command = sightline();
+    command.args([
+        "eval",
+        "--controller",
+        "hold",
+        "--case",
+        case,
+        "--config",
+        "all",
+    ]);
+    command
+}
+
 #[test]
 fn eval_prints_the_table_and_writes_json_and_plots() {
     let dir = std::env::temp_dir().join(format!("sightline-eval-cli-{}", std::process::id()));
     let json = dir.join("out/summary.json");
-    let output = sightline()
-        .args([
-            "eval",
-            "--controller",
-            "hold",
-            "--case",
-            "s1-1",
-            "--config",
-            "all",
-        ])
+    let output = eval_hold("s1-1")
         .args([
             "--seeds",
             "0-1",
@@ -35,12 +52,7 @@ fn eval_prints_the_table_and_writes_json_and_plots() {
         .arg(dir.join("plots"))
         .output()
         .expect("runs");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let stdout = succeeded(&output);
     assert!(stdout.contains("Table I"), "{stdout}");
     assert!(stdout.contains("F_track + F_occl + F_col + F_reach"));
     assert!(
@@ -82,27 +94,13 @@ fn eval_rejects_bad_input_with_status_2() {
 fn eval_with_rendered_detection_reports_what_the_detector_found() {
     let dir = std::env::temp_dir().join(format!("sightline-eval-rendered-{}", std::process::id()));
     let json = dir.join("summary.json");
-    let output = sightline()
-        .args([
-            "eval",
-            "--controller",
-            "hold",
-            "--case",
-            "s1-0",
-            "--config",
-            "all",
-        ])
+    let output = eval_hold("s1-0")
         .args(["--seeds", "0", "--resolution", "320x240", "--quiet"])
         .args(["--detection", "rendered", "--json"])
         .arg(&json)
         .output()
         .expect("runs");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let stdout = succeeded(&output);
     assert!(stdout.contains("Detection: rendered"), "{stdout}");
     assert!(stdout.contains("Rendered detection per row"), "{stdout}");
     assert!(stdout.contains("of which AprilTag+pose"), "{stdout}");

@@ -5,7 +5,10 @@
 
 mod common;
 
-use common::{iiwa, scratch, sightline, sightline_with_env, stderr, stdout};
+use common::{
+    expect_success, iiwa, iiwa_camera_chain, on_iiwa, scratch, sightline, sightline_with_env,
+    stderr, stdout,
+};
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -22,22 +25,12 @@ fn map() -> &'static Path {
         let path = scratch("reach_cli", "shared").join("iiwa.slreach");
         let urdf = iiwa();
         let out = path.display().to_string();
-        let mut args = vec![
-            "reachability",
-            "build",
-            "--urdf",
-            &urdf,
-            "--base-link",
-            "iiwa_link_0",
-            "--tip-link",
-            "camera_optical_frame",
-            "--out",
-            &out,
-            "--quiet",
-        ];
+        let mut args = vec!["reachability", "build"];
+        args.extend(iiwa_camera_chain(&urdf));
+        args.extend(["--out", &out, "--quiet"]);
         args.extend(COARSE);
         let o = sightline(&args);
-        assert!(o.status.success(), "{}", stderr(&o));
+        expect_success(&o);
         assert!(stdout(&o).contains("reachable poses"), "{}", stdout(&o));
         path
     })
@@ -50,7 +43,7 @@ fn map_arg() -> String {
 #[test]
 fn info_names_the_robot_chain_and_grid() {
     let o = sightline(&["reachability", "info", &map_arg(), "--json"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    expect_success(&o);
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(v["robot"], "iiwa14");
     assert_eq!(v["tip_link"], "camera_optical_frame");
@@ -71,7 +64,7 @@ fn query_gives_position_and_pose_scores() {
         "0,0.7071068,0,0.7071068",
         "--json",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    expect_success(&o);
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     let position = v["v"].as_f64().unwrap();
     assert!(position > 0.3 && position <= 1.0, "{v}");
@@ -97,7 +90,7 @@ fn show_writes_a_png() {
         "--png",
         &png.display().to_string(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    expect_success(&o);
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
 }
@@ -137,22 +130,11 @@ fn corrupt_and_truncated_maps_are_bad_input() {
 
 #[test]
 fn a_map_for_another_chain_is_refused_with_a_reason() {
-    let urdf = iiwa();
-    let o = sightline(&[
-        "reachability",
-        "check",
-        &map_arg(),
-        "--urdf",
-        &urdf,
-        "--base-link",
-        "iiwa_link_0",
-        "--tip-link",
+    let o = on_iiwa(
+        &["reachability", "check", &map_arg()],
         "iiwa_link_ee",
-        "--poses",
-        "5",
-        "--cells",
-        "1",
-    ]);
+        &["--poses", "5", "--cells", "1"],
+    );
     assert_eq!(o.status.code(), Some(2));
     let err = stderr(&o);
     assert!(
@@ -163,26 +145,20 @@ fn a_map_for_another_chain_is_refused_with_a_reason() {
 
 #[test]
 fn check_reports_both_rates() {
-    let urdf = iiwa();
-    let o = sightline(&[
-        "reachability",
-        "check",
-        &map_arg(),
-        "--urdf",
-        &urdf,
-        "--base-link",
-        "iiwa_link_0",
-        "--tip-link",
+    let o = on_iiwa(
+        &["reachability", "check", &map_arg()],
         "camera_optical_frame",
-        "--poses",
-        "200",
-        "--cells",
-        "2",
-        "--attempts",
-        "10",
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+        &[
+            "--poses",
+            "200",
+            "--cells",
+            "2",
+            "--attempts",
+            "10",
+            "--json",
+        ],
+    );
+    expect_success(&o);
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(v["independent"]["poses"], 200);
     assert!(v["independent"]["position_high"]["trials"].is_u64());
@@ -193,21 +169,12 @@ fn check_reports_both_rates() {
 fn build_into_the_cache_lands_where_the_library_looks() {
     let dir = scratch("reach_cli", "cache");
     let urdf = iiwa();
-    let mut args = vec![
-        "reachability",
-        "build",
-        "--urdf",
-        &urdf,
-        "--base-link",
-        "iiwa_link_0",
-        "--tip-link",
-        "camera_optical_frame",
-        "--cache",
-        "--quiet",
-    ];
+    let mut args = vec!["reachability", "build"];
+    args.extend(iiwa_camera_chain(&urdf));
+    args.extend(["--cache", "--quiet"]);
     args.extend(COARSE);
     let o = sightline_with_env(&args, &[(cache::CACHE_ENV, &dir)]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    expect_success(&o);
     // The library's identity of the compiled-in iiwa is the CLI's of the URDF file, so a
     // map built here is the one `cache::load_or_build` finds.
     let model = iiwa14::model().unwrap();

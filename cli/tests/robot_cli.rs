@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{iiwa, scratch, sightline, stderr, stdout};
+use common::{expect_success, iiwa, on_iiwa, scratch, sightline, stderr, stdout};
 
 /// Parses `[a,b,c]` after `"key":` in a JSON line (the test avoids a JSON dependency).
 fn numbers_after(json: &str, key: &str) -> Vec<f64> {
@@ -18,21 +18,12 @@ fn numbers_after(json: &str, key: &str) -> Vec<f64> {
 
 #[test]
 fn fk_json_is_exactly_position_and_quaternion_in_the_base_frame() {
-    let urdf = iiwa();
-    let out = sightline(&[
-        "robot",
-        "fk",
-        "--urdf",
-        &urdf,
-        "--base-link",
-        "iiwa_link_0",
-        "--tip-link",
+    let out = on_iiwa(
+        &["robot", "fk"],
         "iiwa_link_ee",
-        "--joints",
-        "0,0,0,0,0,0,0",
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+        &["--joints", "0,0,0,0,0,0,0", "--json"],
+    );
+    expect_success(&out);
     let text = stdout(&out);
     assert_exact_shape(text.trim());
     let p = numbers_after(&text, "position");
@@ -69,24 +60,19 @@ fn assert_exact_shape(json: &str) {
 
 #[test]
 fn fk_bends_the_arm_and_all_links_lists_every_link() {
-    let urdf = iiwa();
     // Joint 2 at +90°: the arm lies along +x (the DH convention of the shipped URDF).
-    let out = sightline(&[
-        "robot",
-        "fk",
-        "--urdf",
-        &urdf,
-        "--base-link",
-        "iiwa_link_0",
-        "--tip-link",
+    let out = on_iiwa(
+        &["robot", "fk"],
         "iiwa_link_ee",
-        "--joints",
-        "0,90,0,0,0,0,0",
-        "--degrees",
-        "--json",
-        "--all-links",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+        &[
+            "--joints",
+            "0,90,0,0,0,0,0",
+            "--degrees",
+            "--json",
+            "--all-links",
+        ],
+    );
+    expect_success(&out);
     let text = stdout(&out);
     let p = numbers_after(&text, "position");
     assert!(
@@ -111,7 +97,7 @@ fn fk_bends_the_arm_and_all_links_lists_every_link() {
 #[test]
 fn info_prints_chain_joints_limits_and_capsules() {
     let out = sightline(&["robot", "info", "--urdf", &iiwa()]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    expect_success(&out);
     let text = stdout(&out);
     assert!(
         text.contains(
@@ -222,7 +208,7 @@ fn out_of_limit_values_warn_without_strict() {
         "0,0,0,2.5,0,0,0",
         "--json",
     ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    expect_success(&out);
     assert!(
         stderr(&out).contains("warning: joint `iiwa_joint_4` value 2.5 is outside its limit"),
         "{}",
@@ -264,7 +250,7 @@ fn a_link_off_the_chain_is_bad_input() {
     );
     // With a named tip the chain works; the other branch is listed as not modelled.
     let out = sightline(&["robot", "info", "--urdf", &urdf, "--tip-link", "arm"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    expect_success(&out);
     assert!(
         stdout(&out).contains("not modelled (off the chain): head"),
         "{}",
@@ -295,7 +281,7 @@ fn missing_meshes_are_a_warning_for_fk() {
     .unwrap();
     let urdf = urdf.display().to_string();
     let out = sightline(&["robot", "fk", "--urdf", &urdf, "--joints", "0.25", "--json"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    expect_success(&out);
     assert!(
         stderr(&out).contains("warning: base: no collision shape"),
         "{}",
@@ -338,14 +324,14 @@ fn package_path_flag_finds_meshes_of_a_package_elsewhere() {
     let urdf = urdf.display().to_string();
     let share = dir.join("share").display().to_string();
     let out = sightline(&["robot", "info", "--urdf", &urdf]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    expect_success(&out);
     assert!(
         stderr(&out).contains("package `tool_description`"),
         "{}",
         stderr(&out)
     );
     let out = sightline(&["robot", "info", "--urdf", &urdf, "--package-path", &share]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    expect_success(&out);
     assert!(stderr(&out).is_empty(), "{}", stderr(&out));
     assert!(
         stdout(&out).contains("from bounding mesh"),

@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{iiwa, sightline};
+use common::{expect_success, iiwa, on_iiwa, sightline};
 
 /// The number after `"key":` in a one-line JSON object.
 fn number_after(json: &str, key: &str) -> f64 {
@@ -14,29 +14,20 @@ fn number_after(json: &str, key: &str) -> f64 {
 
 #[test]
 fn robot_ik_runs_the_trac_ik_protocol_and_prints_json() {
-    let urdf = iiwa();
-    let out = sightline(&[
-        "robot",
-        "ik",
-        "--urdf",
-        &urdf,
-        "--base-link",
-        "iiwa_link_0",
-        "--tip-link",
+    let out = on_iiwa(
+        &["robot", "ik"],
         "camera_optical_frame",
-        "--random",
-        "40",
-        "--seed",
-        "3",
-        "--budget-ms",
-        "1000",
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        &[
+            "--random",
+            "40",
+            "--seed",
+            "3",
+            "--budget-ms",
+            "1000",
+            "--json",
+        ],
     );
+    expect_success(&out);
     let json = String::from_utf8_lossy(&out.stdout);
     assert_eq!(number_after(&json, "samples"), 40.0);
     assert_eq!(number_after(&json, "seed"), 3.0);
@@ -65,11 +56,7 @@ fn robot_ik_text_report_names_the_chain_and_the_rate() {
         "--budget-ms",
         "1000",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    expect_success(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         text.contains("iiwa_link_0 -> iiwa_link_ee (7 joints)"),
@@ -81,37 +68,17 @@ fn robot_ik_text_report_names_the_chain_and_the_rate() {
 #[test]
 fn robot_ik_bad_input_exits_2() {
     let urdf = iiwa();
-    for args in [
-        vec!["robot", "ik", "--urdf", urdf.as_str(), "--random", "0"],
-        vec![
-            "robot",
-            "ik",
-            "--urdf",
+    for (urdf, rest) in [
+        (urdf.as_str(), vec!["--random", "0"]),
+        (
             urdf.as_str(),
-            "--random",
-            "5",
-            "--tip-link",
-            "no_such_link",
-        ],
-        vec![
-            "robot",
-            "ik",
-            "--urdf",
-            urdf.as_str(),
-            "--random",
-            "5",
-            "--tolerance-m",
-            "-1",
-        ],
-        vec![
-            "robot",
-            "ik",
-            "--urdf",
-            "/no/such/file.urdf",
-            "--random",
-            "5",
-        ],
+            vec!["--random", "5", "--tip-link", "no_such_link"],
+        ),
+        (urdf.as_str(), vec!["--random", "5", "--tolerance-m", "-1"]),
+        ("/no/such/file.urdf", vec!["--random", "5"]),
     ] {
+        let mut args = vec!["robot", "ik", "--urdf", urdf];
+        args.extend(rest);
         let out = sightline(&args);
         assert_eq!(
             out.status.code(),

@@ -528,6 +528,32 @@ impl Observer {
         Ok(())
     }
 
+    /// An observer of `project`'s deployment, through its robot-side router.
+    async fn of(project: &Project, prefix: &str) -> anyhow::Result<Self> {
+        let robot_router = project.address("robot-router", "robot")?;
+        Self::connect(
+            &format!("tcp/{robot_router}:7447"),
+            prefix,
+            Some(zenoh_file("observer")),
+        )
+        .await
+        .with_context(|| format!("observing {}", project.name))
+    }
+
+    /// The bridge's first accepted command after a cold start.
+    async fn first_command(&self) -> anyhow::Result<Received<JointState>> {
+        self.states
+            .wait_for(
+                "the first accepted command",
+                // A wait (the cold start, 5-40 s loaded: the containers starting, the
+                // cameras' first frames, the planner's first step), not a measurement.
+                Duration::from_secs(120),
+                None,
+                |s| s.commands_accepted > 0,
+            )
+            .await
+    }
+
     async fn wait_mode(
         &self,
         what: &str,
@@ -721,14 +747,7 @@ impl OneHost {
             project.name,
             up_at.elapsed().as_secs_f64()
         );
-        let robot_router = project.address("robot-router", "robot")?;
-        let observer = Observer::connect(
-            &format!("tcp/{robot_router}:7447"),
-            &prefix,
-            Some(zenoh_file("observer")),
-        )
-        .await
-        .with_context(|| format!("observing {}", project.name))?;
+        let observer = Observer::of(&project, &prefix).await?;
         Ok(Self {
             project,
             observer,
@@ -779,18 +798,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     let fail = |e: anyhow::Error| -> ! { panic!("{e:#}\n{}", host.logs()) };
 
     // Cold start: up until the bridge has accepted its first command.
-    let first = o
-        .states
-        .wait_for(
-            "the first accepted command",
-            // A wait (printed as the cold start, 5-40 s loaded: eight containers starting,
-            // the cameras' first frames), not a measurement.
-            Duration::from_secs(120),
-            None,
-            |s| s.commands_accepted > 0,
-        )
-        .await
-        .unwrap_or_else(|e| fail(e));
+    let first = o.first_command().await.unwrap_or_else(|e| fail(e));
     let cold = first.at.duration_since(host.up_at);
     eprintln!(
         "compose fault test: cold start (up until the first command reached the bridge): {:.1} s",
@@ -1118,15 +1126,8 @@ async fn only_the_planner_may_command_the_arm_body() {
             Duration::from_secs(120),
         )
         .unwrap();
-    let robot_router = project.address("robot-router", "robot").unwrap();
     let router = project.address("router", "workstation").unwrap();
-    let observer = Observer::connect(
-        &format!("tcp/{robot_router}:7447"),
-        &prefix,
-        Some(zenoh_file("observer")),
-    )
-    .await
-    .unwrap();
+    let observer = Observer::of(&project, &prefix).await.unwrap();
     observer
         .wait_mode(
             "the bridge up",
@@ -1289,14 +1290,7 @@ async fn three_host_split_tracks_the_target_body() {
     for p in [&robot_pc, &cameras] {
         p.up().unwrap();
     }
-    let robot_router = robot_pc.address("robot-router", "robot").unwrap();
-    let observer = Observer::connect(
-        &format!("tcp/{robot_router}:7447"),
-        &prefix,
-        Some(zenoh_file("observer")),
-    )
-    .await
-    .unwrap();
+    let observer = Observer::of(&robot_pc, &prefix).await.unwrap();
     let logs = || {
         format!(
             "--- planner ---\n{}\n--- bridge ---\n{}\n--- sim ---\n{}",
@@ -1306,14 +1300,7 @@ async fn three_host_split_tracks_the_target_body() {
         )
     };
     let first = observer
-        .states
-        .wait_for(
-            "the first accepted command",
-            // A wait, as in the one-host test (three projects started in turn).
-            Duration::from_secs(120),
-            None,
-            |s| s.commands_accepted > 0,
-        )
+        .first_command()
         .await
         .unwrap_or_else(|e| panic!("{e:#}\n{}", logs()));
     eprintln!(

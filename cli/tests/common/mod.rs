@@ -38,6 +38,40 @@ pub fn iiwa() -> String {
         .to_string()
 }
 
+/// Runs `sightline COMMAND --urdf <the shipped iiwa> --base-link iiwa_link_0 --tip-link TIP
+/// REST`.
+pub fn on_iiwa(command: &[&str], tip: &str, rest: &[&str]) -> Output {
+    let urdf = iiwa();
+    let mut args = command.to_vec();
+    args.extend([
+        "--urdf",
+        &urdf,
+        "--base-link",
+        "iiwa_link_0",
+        "--tip-link",
+        tip,
+    ]);
+    args.extend(rest);
+    sightline(&args)
+}
+
+/// The arguments `sightline reachability build` takes for the shipped iiwa's camera chain.
+pub fn iiwa_camera_chain(urdf: &str) -> Vec<&str> {
+    vec![
+        "--urdf",
+        urdf,
+        "--base-link",
+        "iiwa_link_0",
+        "--tip-link",
+        "camera_optical_frame",
+    ]
+}
+
+/// Asserts that a run succeeded, showing its stderr when it did not.
+pub fn expect_success(out: &Output) {
+    assert!(out.status.success(), "{}", stderr(out));
+}
+
 /// An empty folder `<prefix>_<name>` under Cargo's temporary folder for integration tests.
 pub fn scratch(prefix: &str, name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("{prefix}_{name}"));

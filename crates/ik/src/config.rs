@@ -142,6 +142,10 @@ impl Default for RestartIkConfig {
     }
 }
 
+fn at_least_one(field: &'static str, count: usize) -> Result<(), IkError> {
+    check(field, count as f64, count > 0)
+}
+
 fn positive(field: &'static str, value: f64) -> Result<(), IkError> {
     check(field, value, value > 0.0)
 }
@@ -176,11 +180,7 @@ impl StepIkConfig {
         positive("rotation_tolerance_rad", self.rotation_tolerance_rad)?;
         positive("converged_position_m", self.converged_position_m)?;
         positive("converged_rotation_rad", self.converged_rotation_rad)?;
-        check(
-            "max_iterations",
-            self.max_iterations as f64,
-            self.max_iterations > 0,
-        )?;
+        at_least_one("max_iterations", self.max_iterations)?;
         check(
             "velocity_scale",
             self.velocity_scale,
@@ -219,11 +219,7 @@ impl StepIkConfig {
             self.singularity_avoidance_weight,
             self.singularity_avoidance_weight >= 0.0,
         )?;
-        check(
-            "qp_max_sweeps",
-            self.qp_max_sweeps as f64,
-            self.qp_max_sweeps > 0,
-        )?;
+        at_least_one("qp_max_sweeps", self.qp_max_sweeps)?;
         Ok(())
     }
 }
@@ -232,21 +228,12 @@ impl RestartIkConfig {
     pub fn validate(&self) -> Result<(), IkError> {
         positive("position_tolerance_m", self.position_tolerance_m)?;
         positive("rotation_tolerance_rad", self.rotation_tolerance_rad)?;
-        check(
+        at_least_one(
             "max_iterations_per_attempt",
-            self.max_iterations_per_attempt as f64,
-            self.max_iterations_per_attempt > 0,
+            self.max_iterations_per_attempt,
         )?;
-        check(
-            "stall_iterations",
-            self.stall_iterations as f64,
-            self.stall_iterations > 0,
-        )?;
-        check(
-            "max_attempts",
-            self.max_attempts as f64,
-            self.max_attempts > 0,
-        )?;
+        at_least_one("stall_iterations", self.stall_iterations)?;
+        at_least_one("max_attempts", self.max_attempts)?;
         positive("time_budget_s", self.time_budget_s)?;
         check("self_margin_m", self.self_margin_m, true)?;
         check("environment_margin_m", self.environment_margin_m, true)?;
