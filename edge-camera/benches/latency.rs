@@ -93,14 +93,7 @@ fn main() {
         .build()
         .unwrap();
     let endpoint = free_endpoint();
-    let hub = ZenohArgs {
-        listen: vec![endpoint.clone()],
-        ..Default::default()
-    };
-    let spoke = ZenohArgs {
-        connect: vec![endpoint],
-        ..Default::default()
-    };
+    let (hub, spoke) = ZenohArgs::hub_and_spoke(&endpoint);
     let (a, b) = runtime.block_on(async {
         let a = hub.open(&DefaultEndpoints::default()).await.unwrap();
         let b = spoke.open(&DefaultEndpoints::default()).await.unwrap();

@@ -40,7 +40,9 @@ fn benches(c: &mut Criterion) {
         .collect();
 
     let mut group = c.benchmark_group("gate");
-    group.bench_function("check", |b| {
+    // Each iteration checks the next buffer; a fresh gate takes over when they run out
+    // (the order test would refuse a buffer twice).
+    let check_each = |b: &mut criterion::Bencher<'_>, from: Option<ResumeFrom<'_>>| {
         let mut gate = Gate::new(config.joint_names.clone(), config.gate);
         let mut k = 0;
         b.iter(|| {
@@ -48,32 +50,21 @@ fn benches(c: &mut Criterion) {
                 gate = Gate::new(config.joint_names.clone(), config.gate);
                 k = 0;
             }
-            let accepted = gate.check(&buffers[k], NOW, None);
+            let accepted = gate.check(&buffers[k], NOW, from);
             k += 1;
             accepted.is_ok()
         });
-    });
-    group.bench_function("check_resume", |b| {
-        let rest = vec![0.0; q0.len()];
-        let from = ResumeFrom {
-            positions: &q0,
-            velocities: &rest,
-            limits: &config.limits,
-            horizon_s: config.command_period_s,
-            tolerance: config.resume_tolerance,
-        };
-        let mut gate = Gate::new(config.joint_names.clone(), config.gate);
-        let mut k = 0;
-        b.iter(|| {
-            if k == buffers.len() {
-                gate = Gate::new(config.joint_names.clone(), config.gate);
-                k = 0;
-            }
-            let accepted = gate.check(&buffers[k], NOW, Some(from));
-            k += 1;
-            accepted.is_ok()
-        });
-    });
+    };
+    group.bench_function("check", |b| check_each(b, None));
+    let rest = vec![0.0; q0.len()];
+    let from = ResumeFrom {
+        positions: &q0,
+        velocities: &rest,
+        limits: &config.limits,
+        horizon_s: config.command_period_s,
+        tolerance: config.resume_tolerance,
+    };
+    group.bench_function("check_resume", |b| check_each(b, Some(from)));
     group.finish();
 
     let mut group = c.benchmark_group("tick");

@@ -1,6 +1,8 @@
 //! A fixed seed gives the same numbers run to run and whatever the thread count.
 
-use sightline_eval::{EvalPlan, RunOptions, ScriptedSweepFactory, run_plan, summarize};
+use sightline_eval::{
+    ControllerFactory, EvalPlan, EvalRun, RunOptions, ScriptedSweepFactory, run_plan, summarize,
+};
 use sightline_planner::config::UConfiguration;
 use sightline_sim::{Case, ScenarioFile};
 
@@ -17,21 +19,24 @@ fn plan() -> EvalPlan {
     }
 }
 
+/// The plan on `threads` threads, without a progress bar.
+fn run_quietly(plan: &EvalPlan, factory: &dyn ControllerFactory, threads: usize) -> EvalRun {
+    run_plan(
+        plan,
+        factory,
+        RunOptions {
+            threads,
+            progress: false,
+        },
+    )
+    .expect("runs")
+}
+
 #[test]
 fn a_seed_gives_the_same_results_with_one_or_two_threads_and_run_to_run() {
     let plan = plan();
     let factory = ScriptedSweepFactory::default();
-    let run = |threads| {
-        run_plan(
-            &plan,
-            &factory,
-            RunOptions {
-                threads,
-                progress: false,
-            },
-        )
-        .expect("runs")
-    };
+    let run = |threads| run_quietly(&plan, &factory, threads);
     let one = run(1);
     let two = run(2);
     let again = run(2);
@@ -64,17 +69,7 @@ fn rendered_detection_gives_the_same_results_run_to_run_and_finds_the_target() {
     };
     plan.sim_options.detection = DetectionMode::Rendered;
     let factory = PlannerFactory::new(None);
-    let run = |threads| {
-        run_plan(
-            &plan,
-            &factory,
-            RunOptions {
-                threads,
-                progress: false,
-            },
-        )
-        .expect("runs")
-    };
+    let run = |threads| run_quietly(&plan, &factory, threads);
     let one = run(1);
     let two = run(2);
     for (a, b) in one.tests.iter().zip(&two.tests) {

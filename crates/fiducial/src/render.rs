@@ -973,30 +973,22 @@ mod tests {
     fn occluders_hide_the_tag_and_bad_inputs_are_errors() {
         let layout = TargetLayout::single(TagFamily::Tag36h11, 2, 0.2).unwrap();
         let camera = camera();
-        let wall = vec![0.5f32; 640 * 480];
         let mut image = GrayImage::filled(640, 480, 30).unwrap();
         let options = RenderOptions::clean();
-        draw_target(
-            &mut image,
-            &camera,
-            &layout,
-            &Exposure::still(frontal(1.0)),
-            &options,
-            Some(&Occluders { depth_m: &wall }),
-        )
-        .unwrap();
-        assert!(image.pixels().iter().all(|&p| p == 30));
-        let behind = vec![2.0f32; 640 * 480];
-        draw_target(
-            &mut image,
-            &camera,
-            &layout,
-            &Exposure::still(frontal(1.0)),
-            &options,
-            Some(&Occluders { depth_m: &behind }),
-        )
-        .unwrap();
-        assert!(image.pixels().iter().any(|&p| p != 30));
+        // The tag 1 m ahead, behind an occluder at 0.5 m, then in front of one at 2 m.
+        for (occluder_m, hidden) in [(0.5f32, true), (2.0, false)] {
+            let depth = vec![occluder_m; 640 * 480];
+            draw_target(
+                &mut image,
+                &camera,
+                &layout,
+                &Exposure::still(frontal(1.0)),
+                &options,
+                Some(&Occluders { depth_m: &depth }),
+            )
+            .unwrap();
+            assert_eq!(image.pixels().iter().all(|&p| p == 30), hidden);
+        }
 
         let mut small = GrayImage::filled(10, 10, 0).unwrap();
         assert!(

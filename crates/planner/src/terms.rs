@@ -470,14 +470,20 @@ mod tests {
         );
     }
 
-    #[test]
-    fn occlusion_matches_hand_computed_values_and_signs() {
+    /// A finely sampled cone of base radius `radius_m`, and a camera at the origin looking
+    /// along +x.
+    fn fine_cone_along_x(radius_m: f64) -> (OcclusionConfig, Isometry3<f64>) {
         let cfg = OcclusionConfig {
-            cone_base_radius_m: 0.0,
+            cone_base_radius_m: radius_m,
             samples: 101,
             ..OcclusionConfig::default()
         };
-        let camera = camera_at([0.0, 0.0, 0.0], Vector3::x());
+        (cfg, camera_at([0.0, 0.0, 0.0], Vector3::x()))
+    }
+
+    #[test]
+    fn occlusion_matches_hand_computed_values_and_signs() {
+        let (cfg, camera) = fine_cone_along_x(0.0);
         let target = Point3::new(1.0, 0.0, 0.0);
         // A sphere of radius 0.1 centred 0.2 m off the line of sight at x = 0.5: d_Λ = 0.1.
         let near = Sphere {
@@ -606,12 +612,7 @@ mod tests {
 
     #[test]
     fn occlusion_cone_radius_shrinks_the_distance() {
-        let cfg = OcclusionConfig {
-            cone_base_radius_m: 0.1,
-            samples: 101,
-            ..OcclusionConfig::default()
-        };
-        let camera = camera_at([0.0, 0.0, 0.0], Vector3::x());
+        let (cfg, camera) = fine_cone_along_x(0.1);
         // Obstacle beside the base: distance from the axis end 0.3, from the inscribed
         // sphere there R cos α = 0.1 / √1.01 less.
         let s = Sphere {

@@ -70,6 +70,20 @@ fn camera_from_target(planner: &Planner, target: &Point3<f64>, q: &[f64]) -> Iso
     )
 }
 
+/// A wrist camera's RVL frame stamped `stamp_ns`.
+fn wrist_rvl<'a>(stamp_ns: i64, payload: &'a [u8], mount: &'a CameraMount) -> DepthInput<'a> {
+    DepthInput {
+        camera_id: "wrist",
+        stamp_ns,
+        intrinsics: intrinsics(),
+        depth_scale_m: 0.001,
+        range: range(),
+        codec: DepthCodec::Rvl,
+        payload,
+        mount,
+    }
+}
+
 /// The first step, from [`Q0`] at stamp 0, with the wrist camera seeing `target` (a
 /// geometric sighting: no reprojection error).
 fn first_step_seeing(planner: &mut Planner, target: &Point3<f64>) -> StepOutput {
@@ -194,37 +208,10 @@ fn frames_it_cannot_place_or_decode_are_rejected_not_fused() {
     let good = wall(1.5);
     let truncated = good[..good.len() / 2].to_vec();
     let frames = [
-        DepthInput {
-            camera_id: "wrist",
-            stamp_ns: 0,
-            intrinsics: intrinsics(),
-            depth_scale_m: 0.001,
-            range: range(),
-            codec: DepthCodec::Rvl,
-            payload: &truncated,
-            mount: &mount,
-        },
-        DepthInput {
-            camera_id: "wrist",
-            // A second in the future: no joint state there, so no pose for the camera.
-            stamp_ns: 1_000_000_000,
-            intrinsics: intrinsics(),
-            depth_scale_m: 0.001,
-            range: range(),
-            codec: DepthCodec::Rvl,
-            payload: &good,
-            mount: &mount,
-        },
-        DepthInput {
-            camera_id: "wrist",
-            stamp_ns: 0,
-            intrinsics: intrinsics(),
-            depth_scale_m: 0.001,
-            range: range(),
-            codec: DepthCodec::Rvl,
-            payload: &good,
-            mount: &mount,
-        },
+        wrist_rvl(0, &truncated, &mount),
+        // A second in the future: no joint state there, so no pose for the camera.
+        wrist_rvl(1_000_000_000, &good, &mount),
+        wrist_rvl(0, &good, &mount),
     ];
     let out = planner
         .step(&StepInput {

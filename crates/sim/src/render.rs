@@ -661,14 +661,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_wall_at_two_metres_reads_two_metres_and_the_floor_is_culled_at_range() {
-        let wall = [Body {
+    /// A wall whose near face is 2 m along +y.
+    fn wall_at_two_metres() -> Body {
+        Body {
             shape: Shape::Box {
                 half_extents_m: Vector3::new(5.0, 0.05, 5.0),
             },
             world_from_body: Isometry3::translation(0.0, 2.05, 0.0),
-        }];
+        }
+    }
+
+    #[test]
+    fn a_wall_at_two_metres_reads_two_metres_and_the_floor_is_culled_at_range() {
+        let wall = [wall_at_two_metres()];
         let scene = SceneView {
             floor_z_m: None,
             bodies: &wall,
@@ -732,12 +737,7 @@ mod tests {
 
     #[test]
     fn noise_has_the_configured_spread_and_follows_the_seed() {
-        let wall = [Body {
-            shape: Shape::Box {
-                half_extents_m: Vector3::new(5.0, 0.05, 5.0),
-            },
-            world_from_body: Isometry3::translation(0.0, 2.05, 0.0),
-        }];
+        let wall = [wall_at_two_metres()];
         let scene = SceneView {
             floor_z_m: None,
             bodies: &wall,

@@ -124,6 +124,20 @@ fn insert(config: &mut zenoh::Config, key: &str, value: String) -> Result<(), Tr
 }
 
 impl ZenohArgs {
+    /// Two processes' flags on one link: a hub listening on `endpoint` and a spoke that
+    /// connects to it (loopback tests and benches).
+    pub fn hub_and_spoke(endpoint: &str) -> (Self, Self) {
+        let hub = Self {
+            listen: vec![endpoint.to_owned()],
+            ..Self::default()
+        };
+        let spoke = Self {
+            connect: vec![endpoint.to_owned()],
+            ..Self::default()
+        };
+        (hub, spoke)
+    }
+
     /// The Zenoh configuration these flags describe, over `defaults`.
     pub fn to_config(&self, defaults: &DefaultEndpoints) -> Result<zenoh::Config, TransportError> {
         let mut config = match &self.config {

@@ -15,14 +15,7 @@ fn free_endpoint() -> String {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_command_crosses_between_two_sessions() {
     let endpoint = free_endpoint();
-    let hub = ZenohArgs {
-        listen: vec![endpoint.clone()],
-        ..Default::default()
-    };
-    let spoke = ZenohArgs {
-        connect: vec![endpoint],
-        ..Default::default()
-    };
+    let (hub, spoke) = ZenohArgs::hub_and_spoke(&endpoint);
     // A timeout on each wait (a session opens and a sample crosses loopback in well under
     // a second); 10 s means Zenoh is stuck.
     let wait = Duration::from_secs(10);
