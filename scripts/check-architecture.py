@@ -62,7 +62,8 @@ for package, flags, forbidden in [
     ("edge-camera", ["--no-default-features"], {"sightline-sim"}),
 ]:
     for crate in sorted(reached(package, *flags) & forbidden):
-        errors.append(f"{package} {' '.join(flags)} reaches {crate}: forbidden")
+        built = " ".join([package, *flags])
+        errors.append(f"{built} reaches {crate}: forbidden")
 for name in allowed:
     if name not in members:
         errors.append(f"ARCHITECTURE.md lists {name}, which is not a workspace crate")
