@@ -194,7 +194,7 @@ fn parse_command_mode(text: &str) -> anyhow::Result<CommandMode> {
 
 /// The URDF text the scenario's robot was loaded from (part of the map's chain identity).
 fn urdf_text(scenario: &ScenarioFile) -> anyhow::Result<String> {
-    if scenario.robot.urdf == "robots/iiwa14/iiwa14.urdf" {
+    if scenario.robot.urdf == iiwa14::URDF_PATH {
         return Ok(iiwa14::URDF.to_owned());
     }
     std::fs::read_to_string(&scenario.robot.urdf)

@@ -15,6 +15,8 @@ use crate::urdf::LoadOptions;
 
 /// The URDF text of `robots/iiwa14/iiwa14.urdf`.
 pub const URDF: &str = include_str!("../../../robots/iiwa14/iiwa14.urdf");
+/// The source-tree path the shipped URDF is named by in settings and scenario files.
+pub const URDF_PATH: &str = "robots/iiwa14/iiwa14.urdf";
 /// The configuration text of `robots/iiwa14/iiwa14.toml` (accelerations, ignored pairs).
 pub const CONFIG: &str = include_str!("../../../robots/iiwa14/iiwa14.toml");
 
@@ -58,7 +60,7 @@ pub fn model() -> Result<RobotModel, RobotError> {
         config: config()?,
         ..LoadOptions::chain(BASE_LINK, CAMERA_OPTICAL_FRAME)
     };
-    RobotModel::from_urdf_str(URDF, "robots/iiwa14/iiwa14.urdf", None, &options)
+    RobotModel::from_urdf_str(URDF, URDF_PATH, None, &options)
 }
 
 /// The iiwa as the scenarios place it (base at world (−1.0, 0.5, 0.8)).
@@ -67,9 +69,6 @@ pub fn scenario_model() -> Result<RobotModel, RobotError> {
     model.set_world_from_base(scenario_world_from_base());
     Ok(model)
 }
-
-/// The source-tree path the shipped URDF is named by in settings and scenario files.
-pub const URDF_PATH: &str = "robots/iiwa14/iiwa14.urdf";
 
 /// The convention of every settings file: an empty `urdf` means the shipped arm. Loads the
 /// chain `options` names from the URDF file at `urdf`, or from the shipped URDF (compiled

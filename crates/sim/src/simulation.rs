@@ -235,7 +235,7 @@ pub fn load_robot(
     file: &ScenarioFile,
     repo_root: &std::path::Path,
 ) -> Result<RobotModel, SimError> {
-    let mut model = if file.robot.urdf == "robots/iiwa14/iiwa14.urdf"
+    let mut model = if file.robot.urdf == sightline_robot::iiwa14::URDF_PATH
         && file.robot.base_link == sightline_robot::iiwa14::BASE_LINK
         && file.robot.tip_link == sightline_robot::iiwa14::CAMERA_OPTICAL_FRAME
     {
