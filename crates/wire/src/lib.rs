@@ -9,13 +9,19 @@
 //!   its detections as markers; used by the sim node and the simulated camera only, so a
 //!   real camera's build pulls no simulator code.
 //!
-//! A second wire (ROS 2's CDR messages) is a sibling module of [`fb`] over the same domain
-//! types.
+//! - [`ros2`]: ROS 2's messages in CDR, their type hashes, and (feature `fb`) a camera
+//!   driver's images and camera info as Sightline's depth images and intrinsics.
+//!
+//! Feature `fb` (default) is Sightline's own wire; the robot bridge builds without it and
+//! takes only [`ros2`], so it reaches no perception code.
 
+#[cfg(feature = "fb")]
 pub mod fb;
+pub mod ros2;
 #[cfg(feature = "sim")]
 pub mod sim;
 
+#[cfg(feature = "fb")]
 pub use fb::{
     CameraDescription, JointMismatch, JointsInOrder, MarkerReport, WORLD_FRAME, codec_from_wire,
     codec_to_wire, depth_input, ik_outcome_from_wire, ik_outcome_to_wire, intrinsics_from_wire,
