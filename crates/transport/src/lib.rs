@@ -17,6 +17,7 @@ use zenoh::qos::{CongestionControl, Priority};
 pub use zenoh;
 
 pub mod process;
+pub mod ros2;
 
 /// The Zenoh mode of a process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
