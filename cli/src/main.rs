@@ -17,6 +17,7 @@ mod model_args;
 mod reach;
 mod robot;
 mod robot_ik;
+mod ros2;
 mod sim_node;
 mod wire;
 
@@ -47,6 +48,9 @@ enum Command {
     Eval(eval::Args),
     /// The simulator as a real-time node: publishes the world, scores the run live.
     SimNode(sim_node::Args),
+    /// ROS 2: decode, encode and echo messages, rmw_zenoh keys, and the stand-in camera
+    /// driver and ros2_control of the ROS 2 demo.
+    Ros2(ros2::Args),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +64,7 @@ fn main() -> ExitCode {
         Command::Detect(args) => detect::run(args),
         Command::Eval(args) => eval::run(args),
         Command::SimNode(args) => sim_node::run(args),
+        Command::Ros2(args) => ros2::run(args),
     };
     exit::report(result)
 }
