@@ -15,11 +15,13 @@
 //!   `%`, an empty enclave or the root namespace as `%`;
 //! - GID: the XXH3-128 of the entity's liveliness key expression, low 64 bits first.
 //!
-//! The message types themselves are `sightline_wire::ros2`; this module takes a type as its
-//! ROS name, DDS name and hash ([`TopicType`]) and moves bytes.
+//! The message types and their CDR are `sightline_wire::ros2`; this module moves them.
 
-use std::sync::Arc;
+use std::marker::PhantomData;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+
+use sightline_wire::ros2::{CdrError, MessageType, RosMessage, cdr};
 
 use zenoh::Session;
 use zenoh::bytes::ZBytes;
@@ -78,17 +80,6 @@ impl Default for Ros2Settings {
     }
 }
 
-/// A message type as the graph names it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct TopicType {
-    /// `package/msg/Name`.
-    pub name: String,
-    /// `package::msg::dds_::Name_`.
-    pub dds_name: String,
-    /// `RIHS01_…`.
-    pub hash: String,
-}
-
 /// The delivery a topic asks for; everything else is rmw_zenoh's default (volatile, keep
 /// last, no deadline, lifespan or lease).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -139,7 +130,9 @@ pub fn fully_qualified(namespace: &str, topic: &str) -> Result<String, Ros2Error
         return Err(bad("empty"));
     }
     if topic.starts_with('~') {
-        return Err(bad("private (~) names are not supported; give the full name"));
+        return Err(bad(
+            "private (~) names are not supported; give the full name",
+        ));
     }
     let name = if topic.starts_with('/') {
         topic.to_owned()
@@ -152,15 +145,17 @@ pub fn fully_qualified(namespace: &str, topic: &str) -> Result<String, Ros2Error
         .chars()
         .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/');
     if !valid || name.contains("//") || name.ends_with('/') {
-        return Err(bad("only letters, digits, '_' and single '/' between tokens"));
+        return Err(bad(
+            "only letters, digits, '_' and single '/' between tokens",
+        ));
     }
     Ok(name)
 }
 
 /// The data key expression of a topic: `<domain>/<topic>/<dds type>/<hash>`.
-pub fn topic_key(domain: u32, fully_qualified_topic: &str, ty: &TopicType) -> String {
+pub fn topic_key(domain: u32, fully_qualified_topic: &str, ty: MessageType) -> String {
     let topic = fully_qualified_topic.trim_start_matches('/');
-    format!("{domain}/{topic}/{}/{}", ty.dds_name, ty.hash)
+    format!("{domain}/{topic}/{}/{}", ty.dds_name(), ty.hash())
 }
 
 /// The data key expression of a topic whatever its type (`<domain>/<topic>/*/*`), for tools
@@ -175,6 +170,15 @@ pub fn type_of_key(key: &str) -> Option<(&str, &str)> {
     let (rest, hash) = key.rsplit_once('/')?;
     let (_, dds) = rest.rsplit_once('/')?;
     Some((dds, hash))
+}
+
+/// The message type a data key expression names, when Sightline speaks it (its DDS name and
+/// its hash must both match).
+pub fn message_type_of_key(key: &str) -> Option<MessageType> {
+    let (dds, hash) = type_of_key(key)?;
+    MessageType::ALL
+        .into_iter()
+        .find(|t| t.dds_name() == dds && t.hash() == hash)
 }
 
 /// The GID rmw_zenoh derives from a liveliness key expression.
@@ -257,6 +261,52 @@ pub enum Ros2Error {
     Put { key: String, reason: String },
 }
 
+/// Why a received sample was dropped.
+#[derive(Debug, thiserror::Error)]
+pub enum SampleError {
+    #[error("{key}: {source}")]
+    Attachment {
+        key: String,
+        #[source]
+        source: AttachmentError,
+    },
+    #[error("{key}: not a {ty}: {source}")]
+    Payload {
+        key: String,
+        ty: &'static str,
+        #[source]
+        source: CdrError,
+    },
+}
+
+/// A received message and what rode with it.
+#[derive(Debug, Clone)]
+pub struct Received<T> {
+    pub message: T,
+    pub attachment: Attachment,
+    /// When it arrived, ns since the Unix epoch.
+    pub received_ns: i64,
+}
+
+/// Checks a sample's attachment and decodes its payload, as rmw_zenoh does (a sample without
+/// an attachment is dropped).
+pub fn receive<T: RosMessage>(sample: &Sample) -> Result<Received<T>, SampleError> {
+    let key = || sample.key_expr().as_str().to_owned();
+    let attachment =
+        Attachment::of(sample).map_err(|source| SampleError::Attachment { key: key(), source })?;
+    let payload = sample.payload().to_bytes();
+    let message = cdr::decode::<T>(&payload).map_err(|source| SampleError::Payload {
+        key: key(),
+        ty: T::TYPE.name(),
+        source,
+    })?;
+    Ok(Received {
+        message,
+        attachment,
+        received_ns: crate::now_ns(),
+    })
+}
+
 /// Entity ids: one counter per process, as rmw_zenoh keeps one per context.
 static NEXT_ENTITY: AtomicU64 = AtomicU64::new(0);
 
@@ -326,7 +376,7 @@ impl Ros2Node {
         fully_qualified(&self.settings.namespace, topic)
     }
 
-    fn entity_token(&self, kind: &str, topic: &str, ty: &TopicType, qos: Qos) -> String {
+    fn entity_token(&self, kind: &str, topic: &str, ty: MessageType, qos: Qos) -> String {
         let entity = NEXT_ENTITY.fetch_add(1, Ordering::Relaxed);
         format!(
             "@ros2_lv/{}/{}/{}/{entity}/{kind}/%/{}/{}/{}/{}/{}/{}",
@@ -336,19 +386,19 @@ impl Ros2Node {
             namespace_chunk(&self.settings.namespace),
             mangle(&self.name),
             mangle(topic),
-            ty.dds_name,
-            ty.hash,
+            ty.dds_name(),
+            ty.hash(),
             qos.to_keyexpr()
         )
     }
 
-    /// A publisher of `ty` on `topic` (relative names resolve in the node's namespace).
-    pub async fn publisher(
+    /// A publisher of `T` on `topic` (relative names resolve in the node's namespace).
+    pub async fn publisher<T: RosMessage>(
         &self,
         topic: &str,
-        ty: &TopicType,
         qos: Qos,
-    ) -> Result<Ros2Publisher, Ros2Error> {
+    ) -> Result<Ros2Publisher<T>, Ros2Error> {
+        let ty = T::TYPE;
         let topic = self.resolve(topic)?;
         let key = topic_key(self.settings.domain, &topic, ty);
         let token_key = self.entity_token("MP", &topic, ty, qos);
@@ -374,15 +424,36 @@ impl Ros2Node {
             topic,
             gid: gid_of(&token_key),
             sequence: AtomicI64::new(1),
+            buffer: Mutex::new(Vec::new()),
             _token: token,
+            _type: PhantomData,
         })
     }
 
-    /// A subscription to `ty` on `topic`; `callback` gets each sample.
-    pub async fn subscriber<F>(
+    /// A subscription to `T` on `topic`; `callback` gets each sample, decoded and checked
+    /// by [`receive`] (a dropped sample as its [`SampleError`], for the caller to count and
+    /// log).
+    pub async fn subscriber<T, F>(
         &self,
         topic: &str,
-        ty: &TopicType,
+        qos: Qos,
+        callback: F,
+    ) -> Result<Ros2Subscriber, Ros2Error>
+    where
+        T: RosMessage,
+        F: Fn(Result<Received<T>, SampleError>) + Send + Sync + 'static,
+    {
+        self.raw_subscriber(topic, T::TYPE, qos, move |sample| {
+            callback(receive::<T>(&sample))
+        })
+        .await
+    }
+
+    /// A subscription to `ty` on `topic` that hands over each sample as it came.
+    pub async fn raw_subscriber<F>(
+        &self,
+        topic: &str,
+        ty: MessageType,
         qos: Qos,
         callback: F,
     ) -> Result<Ros2Subscriber, Ros2Error>
@@ -432,17 +503,30 @@ async fn declare_token(session: &Session, key: &str) -> Result<LivelinessToken, 
         })
 }
 
-/// A publisher that attaches rmw_zenoh's attachment to every sample.
-pub struct Ros2Publisher {
+/// A publisher of `T` that attaches rmw_zenoh's attachment to every sample.
+pub struct Ros2Publisher<T> {
     publisher: Publisher<'static>,
     key: String,
     topic: String,
     gid: [u8; 16],
     sequence: AtomicI64,
+    /// The encoding buffer, reused.
+    buffer: Mutex<Vec<u8>>,
     _token: LivelinessToken,
+    _type: PhantomData<fn(&T)>,
 }
 
-impl Ros2Publisher {
+impl<T: RosMessage> Ros2Publisher<T> {
+    /// Publishes one message.
+    pub async fn publish(&self, message: &T) -> Result<(), Ros2Error> {
+        let payload = {
+            let mut buffer = self.buffer.lock().unwrap_or_else(|e| e.into_inner());
+            cdr::encode_into(message, &mut buffer);
+            buffer.clone()
+        };
+        self.put(payload).await
+    }
+
     /// The data key expression.
     pub fn key(&self) -> &str {
         &self.key
@@ -457,7 +541,8 @@ impl Ros2Publisher {
         self.gid
     }
 
-    /// Publishes one CDR payload (with its encapsulation header).
+    /// Publishes one CDR payload (with its encapsulation header) as it is: for tools and for
+    /// tests that must put malformed payloads on the wire.
     pub async fn put(&self, payload: impl Into<ZBytes>) -> Result<(), Ros2Error> {
         let attachment = Attachment {
             sequence_number: self.sequence.fetch_add(1, Ordering::Relaxed),
@@ -562,33 +647,41 @@ pub async fn graph(
     Ok(out)
 }
 
-/// A shared counter of dropped samples by reason, for services' status lines.
-pub type DropCounter = Arc<AtomicU64>;
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn string_type() -> TopicType {
-        TopicType {
-            name: "std_msgs/msg/String".into(),
-            dds_name: "std_msgs::msg::dds_::String_".into(),
-            hash: "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18".into(),
-        }
-    }
-
     #[test]
     fn keys_are_rmw_zenohs_design_examples() {
-        // rmw_zenoh's docs/design.md: the talker's data key and its QoS chunk.
+        // The layout of rmw_zenoh's docs/design.md examples (there for std_msgs/String).
+        let ty = MessageType::JointState;
         assert_eq!(
-            topic_key(0, "/chatter", &string_type()),
-            "0/chatter/std_msgs::msg::dds_::String_/RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+            topic_key(0, "/joint_states", ty),
+            format!(
+                "0/joint_states/sensor_msgs::msg::dds_::JointState_/{}",
+                ty.hash()
+            )
         );
         assert_eq!(
-            topic_key(3, "/robot1/chatter", &string_type()),
-            format!("3/robot1/chatter/std_msgs::msg::dds_::String_/{}", string_type().hash)
+            topic_key(3, "/robot1/joint_states", ty),
+            format!(
+                "3/robot1/joint_states/sensor_msgs::msg::dds_::JointState_/{}",
+                ty.hash()
+            )
         );
-        assert_eq!(Qos { reliable: true, depth: 7 }.to_keyexpr(), "::,7:,:,:,,");
+        assert_eq!(message_type_of_key(&topic_key(3, "/a/b", ty)), Some(ty));
+        assert_eq!(
+            message_type_of_key("0/a/sensor_msgs::msg::dds_::JointState_/RIHS01_00"),
+            None
+        );
+        assert_eq!(
+            Qos {
+                reliable: true,
+                depth: 7
+            }
+            .to_keyexpr(),
+            "::,7:,:,:,,"
+        );
         assert_eq!(Qos::SENSOR_DATA.to_keyexpr(), "2::,5:,:,:,,");
         let token = "@ros2_lv/0/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/std_msgs::msg::dds_::String_/RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18/::,7:,:,:,,";
         let entity = parse_token(token).unwrap();
@@ -597,15 +690,21 @@ mod tests {
         assert_eq!(entity.namespace, "/");
         assert_eq!(entity.topic.unwrap().0, "/chatter");
         assert_eq!(
-            type_of_key(&topic_key(0, "/a/b", &string_type())),
-            Some(("std_msgs::msg::dds_::String_", string_type().hash.as_str()))
+            type_of_key(&topic_key(0, "/a/b", ty)),
+            Some(("sensor_msgs::msg::dds_::JointState_", ty.hash()))
         );
     }
 
     #[test]
     fn names_resolve_in_the_namespace_and_bad_ones_are_refused() {
-        assert_eq!(fully_qualified("/", "joint_states").unwrap(), "/joint_states");
-        assert_eq!(fully_qualified("/arm", "joint_states").unwrap(), "/arm/joint_states");
+        assert_eq!(
+            fully_qualified("/", "joint_states").unwrap(),
+            "/joint_states"
+        );
+        assert_eq!(
+            fully_qualified("/arm", "joint_states").unwrap(),
+            "/arm/joint_states"
+        );
         assert_eq!(fully_qualified("/arm", "/x/y").unwrap(), "/x/y");
         for bad in ["", "~/x", "a//b", "a/", "a b", "a*"] {
             assert!(fully_qualified("/", bad).is_err(), "{bad:?}");

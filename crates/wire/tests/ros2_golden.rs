@@ -27,7 +27,12 @@ fn every_type_decodes_and_re_encodes_its_golden_payload_bit_for_bit() {
             .cdr_to_json(&payload)
             .unwrap_or_else(|e| panic!("{}: {e}", t.name()));
         // JSON → CDR gives the same bytes…
-        assert_eq!(t.json_to_cdr(json.clone()).unwrap(), payload, "{}", t.name());
+        assert_eq!(
+            t.json_to_cdr(json.clone()).unwrap(),
+            payload,
+            "{}",
+            t.name()
+        );
         // …and so does the JSON the golden payload was made from.
         let text = std::fs::read_to_string(golden(&format!("{}.json", stem(t)))).unwrap();
         let source: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -65,7 +70,12 @@ fn every_type_hash_is_the_one_rosbags_computes() {
     let hashes: BTreeMap<String, String> = serde_json::from_str(&text).unwrap();
     assert_eq!(hashes.len(), MessageType::ALL.len());
     for t in MessageType::ALL {
-        assert_eq!(Some(&t.hash().to_owned()), hashes.get(t.name()), "{}", t.name());
+        assert_eq!(
+            Some(&t.hash().to_owned()),
+            hashes.get(t.name()),
+            "{}",
+            t.name()
+        );
     }
 }
 

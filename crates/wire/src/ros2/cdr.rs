@@ -83,7 +83,9 @@ mod tests {
         // header, sec, nanosec, string length 3 (with its NUL), "ab\0"
         assert_eq!(
             bytes,
-            [0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0]
+            [
+                0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0
+            ]
         );
         assert_eq!(decode::<Header>(&bytes).unwrap(), header);
     }
@@ -98,7 +100,10 @@ mod tests {
 
     #[test]
     fn bad_payloads_are_errors_not_panics() {
-        assert!(matches!(decode::<Header>(&[0, 1]), Err(CdrError::NoHeader(2))));
+        assert!(matches!(
+            decode::<Header>(&[0, 1]),
+            Err(CdrError::NoHeader(2))
+        ));
         assert!(matches!(
             decode::<Header>(&[0, 7, 0, 0, 1, 0, 0, 0]),
             Err(CdrError::Encapsulation(0, 7))

@@ -17,9 +17,13 @@ pub const MAX_PIXELS: usize = 4096 * 3072;
 /// Why an image or a camera info is not usable.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ImageError {
-    #[error("image encoding {0:?} is not a depth encoding (16UC1 in millimetres or 32FC1 in metres)")]
+    #[error(
+        "image encoding {0:?} is not a depth encoding (16UC1 in millimetres or 32FC1 in metres)"
+    )]
     DepthEncoding(String),
-    #[error("image encoding {0:?} is not a grey or colour encoding (mono8, rgb8, bgr8, rgba8, bgra8)")]
+    #[error(
+        "image encoding {0:?} is not a grey or colour encoding (mono8, rgb8, bgr8, rgba8, bgra8)"
+    )]
     GreyEncoding(String),
     #[error("image is {width}x{height}: empty or larger than {MAX_PIXELS} pixels")]
     Size { width: u32, height: u32 },
@@ -31,7 +35,9 @@ pub enum ImageError {
     },
     #[error("image data is {actual} bytes, expected step × height = {expected}")]
     DataLength { expected: usize, actual: usize },
-    #[error("image is {image_width}x{image_height} but its camera info says {info_width}x{info_height}")]
+    #[error(
+        "image is {image_width}x{image_height} but its camera info says {info_width}x{info_height}"
+    )]
     InfoMismatch {
         image_width: u32,
         image_height: u32,
@@ -161,7 +167,8 @@ pub fn grey_from_ros(image: &Image) -> Result<(u32, u32, Vec<u8>), ImageError> {
             grey.extend_from_slice(row);
         } else {
             grey.extend(row.chunks_exact(bytes_per_pixel as usize).map(|p| {
-                let luma = 299 * u32::from(p[red]) + 587 * u32::from(p[1]) + 114 * u32::from(p[blue]);
+                let luma =
+                    299 * u32::from(p[red]) + 587 * u32::from(p[1]) + 114 * u32::from(p[blue]);
                 ((luma + 500) / 1000) as u8
             }));
         }

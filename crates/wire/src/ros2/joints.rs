@@ -144,7 +144,11 @@ mod tests {
         let mut order = JointOrder::new(vec!["a".into(), "b".into()]);
         let (mut q, mut v) = (Vec::new(), Vec::new());
         order
-            .read(&state(&["finger", "b", "a"], &[9.0, 2.0, 1.0]), &mut q, &mut v)
+            .read(
+                &state(&["finger", "b", "a"], &[9.0, 2.0, 1.0]),
+                &mut q,
+                &mut v,
+            )
             .unwrap();
         assert_eq!(q, [1.0, 2.0]);
         assert_eq!(v, [0.0, 0.0]);
@@ -158,13 +162,20 @@ mod tests {
     fn missing_duplicate_ragged_and_nan_joint_states_are_errors() {
         let mut order = JointOrder::new(vec!["a".into(), "b".into()]);
         let (mut q, mut v) = (Vec::new(), Vec::new());
-        let e = order.read(&state(&["a"], &[1.0]), &mut q, &mut v).unwrap_err();
-        assert!(matches!(e, JointStateError::Missing(ref j, _) if j == "b"), "{e}");
+        let e = order
+            .read(&state(&["a"], &[1.0]), &mut q, &mut v)
+            .unwrap_err();
+        assert!(
+            matches!(e, JointStateError::Missing(ref j, _) if j == "b"),
+            "{e}"
+        );
         let e = order
             .read(&state(&["a", "b", "b"], &[1.0, 2.0, 3.0]), &mut q, &mut v)
             .unwrap_err();
         assert_eq!(e, JointStateError::Duplicate("b".into()));
-        let e = order.read(&state(&["a", "b"], &[1.0]), &mut q, &mut v).unwrap_err();
+        let e = order
+            .read(&state(&["a", "b"], &[1.0]), &mut q, &mut v)
+            .unwrap_err();
         assert!(matches!(e, JointStateError::Lengths { .. }), "{e}");
         let e = order
             .read(&state(&["a", "b"], &[1.0, f64::NAN]), &mut q, &mut v)
@@ -175,7 +186,13 @@ mod tests {
     #[test]
     fn a_trajectory_point_lands_the_given_time_ahead() {
         let t = trajectory_to(&["a".into()], &[1.0], &[0.5], 0.0125);
-        assert_eq!(t.points[0].time_from_start, Duration { sec: 0, nanosec: 12_500_000 });
+        assert_eq!(
+            t.points[0].time_from_start,
+            Duration {
+                sec: 0,
+                nanosec: 12_500_000
+            }
+        );
         assert_eq!(t.header.stamp.to_ns(), 0);
     }
 }
