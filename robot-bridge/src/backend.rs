@@ -7,10 +7,12 @@
 //! [`BackendError`], which puts the bridge in `Fault`.
 //!
 //! [`SimulatedBackend`] wraps the robot crate's kinematic [`SimulatedArm`]; its time advances
-//! by the bridge's ticks. A real controller (e.g. ROS 2 `ros2_control` reached through
-//! Zenoh, with a position or velocity command interface and `joint_states` coming back)
-//! implements the same two calls: `write` sends the set point, `read` returns the newest
-//! state received (and an error when it is older than a few ticks).
+//! by the bridge's ticks. A real controller implements the same two calls: `write` sends the
+//! set point, `read` returns the newest state received (and an error when it is too old).
+//! [`crate::ros2::Ros2Backend`] is one: a ros2_control `joint_trajectory_controller` reached
+//! over rmw_zenoh, JointTrajectory out and `/joint_states` back.
+
+use std::collections::BTreeMap;
 
 use sightline_robot::{RobotError, SimulatedArm};
 
@@ -39,6 +41,10 @@ pub struct MeasuredState {
     pub velocities: Vec<f64>,
 }
 
+/// A backend's own figures (samples received and dropped by reason, messages sent, …), by
+/// name, for the bridge's summary and exit counters.
+pub type BackendCounters = BTreeMap<&'static str, u64>;
+
 /// An arm controller.
 pub trait Backend: Send {
     /// A short name for logs and errors.
@@ -52,6 +58,11 @@ pub trait Backend: Send {
 
     /// The newest measured state.
     fn read(&mut self, state: &mut MeasuredState) -> Result<(), BackendError>;
+
+    /// The backend's own figures; none by default.
+    fn counters(&self) -> BackendCounters {
+        BackendCounters::new()
+    }
 }
 
 /// The robot crate's simulated arm as a controller: it follows each set point within its own

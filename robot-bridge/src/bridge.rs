@@ -10,7 +10,10 @@
 //! `Stopping`, must be reachable from the measured state) makes it `Running`. With no accepted
 //! command for the watchdog's timeout, or on [`Bridge::begin_shutdown`], it goes `Stopping`
 //! and brakes at the deceleration limit, then `Stopped`, with the reason kept in
-//! `fault_reason`. A backend error makes it `Fault`, which only a restart clears.
+//! `fault_reason`. A backend error (a controller that refuses a set point, or whose state
+//! stops coming) makes it `Fault`, which only a restart clears: it refuses every command,
+//! brakes the set point at the deceleration limit as in `Stopping`, still handing each one to
+//! the backend, and then holds it (zero velocity). Faults are counted.
 
 use std::path::Path;
 use std::time::Duration;
@@ -19,7 +22,7 @@ use sightline_robot::CollisionRequirement;
 use sightline_robot::{LoadOptions, RobotConfig, RobotModel, SimulatedArm, iiwa14};
 use sightline_schemas::{BridgeMode, Header, JointState};
 
-use crate::backend::{Backend, BackendError, MeasuredState, SimulatedBackend};
+use crate::backend::{Backend, BackendCounters, BackendError, MeasuredState, SimulatedBackend};
 use crate::gate::{AcceptedCommand, DropCounts, Gate, GateConfig, Rejection, ResumeFrom};
 use crate::motion::{JointLimits, Reference, SetPoint};
 use crate::settings::{Settings, SettingsError};
@@ -207,8 +210,12 @@ pub struct Counters {
     pub dropped_total: u64,
     pub dropped: DropCounts,
     pub ticks: u64,
+    /// Times the bridge went to `Fault` (at most once per run: only a restart clears it).
+    pub faults: u64,
     pub mode: String,
     pub reason: String,
+    /// The backend's own figures ([`Backend::counters`]).
+    pub backend: BackendCounters,
 }
 
 /// The bridge's core over a backend.
@@ -228,6 +235,7 @@ pub struct Bridge<B: Backend> {
     last_accept_s: f64,
     last_command_seq: u64,
     superseded: u64,
+    faults: u64,
     shutting_down: bool,
 }
 
@@ -259,6 +267,7 @@ impl<B: Backend> Bridge<B> {
             last_accept_s: f64::NEG_INFINITY,
             last_command_seq: 0,
             superseded: 0,
+            faults: 0,
             shutting_down: false,
         })
     }
@@ -349,9 +358,15 @@ impl<B: Backend> Bridge<B> {
         }
     }
 
-    /// Whether the arm is at rest and will stay so (stopped after a shutdown, or faulted).
+    /// Whether the process may end: shutting down, with the set point at rest and staying so
+    /// (`Stopped`, or braked in `Fault`).
     pub fn is_done(&self) -> bool {
-        (self.shutting_down && self.mode == BridgeMode::Stopped) || self.mode == BridgeMode::Fault
+        self.shutting_down
+            && match self.mode {
+                BridgeMode::Stopped => true,
+                BridgeMode::Fault => self.setpoint.velocities.iter().all(|v| *v == 0.0),
+                BridgeMode::Running | BridgeMode::Stopping => false,
+            }
     }
 
     /// One controller tick.
@@ -407,19 +422,34 @@ impl<B: Backend> Bridge<B> {
                     self.set_mode(BridgeMode::Stopped, reason);
                 }
             }
-            BridgeMode::Stopped | BridgeMode::Fault => self.setpoint.hold(),
-        }
-        if self.mode != BridgeMode::Fault {
-            let result = self
-                .backend
-                .write(&self.setpoint, dt)
-                .and_then(|()| self.backend.read(&mut self.measured));
-            if let Err(e) = result {
-                tracing::error!("{e}");
-                self.pending = None;
-                self.reference = None;
-                self.set_mode(BridgeMode::Fault, e.to_string());
+            BridgeMode::Fault => {
+                if self.setpoint.brake(&self.config.limits, dt)
+                    && self.reason.contains("stopping within")
+                {
+                    let reason = self.reason.replace("stopping within", "stopped within");
+                    self.set_mode(BridgeMode::Fault, reason);
+                }
             }
+            BridgeMode::Stopped => self.setpoint.hold(),
+        }
+        // Read even when the write failed: in `Fault` the published state stays the newest
+        // the backend has.
+        let wrote = self.backend.write(&self.setpoint, dt);
+        let read = self.backend.read(&mut self.measured);
+        // Once in `Fault` the backend's errors are its own to log (and throttle); the bridge
+        // keeps braking and holding whatever they are.
+        if let (Err(e), false) = (wrote.and(read), self.mode == BridgeMode::Fault) {
+            tracing::error!("{e}");
+            self.pending = None;
+            self.reference = None;
+            self.faults += 1;
+            let stop_s = self.setpoint.stopping_time_s(&self.config.limits);
+            let reason = if stop_s > 0.0 {
+                format!("{e}; stopping within {:.0} ms", stop_s * 1e3)
+            } else {
+                format!("{e}; holding still")
+            };
+            self.set_mode(BridgeMode::Fault, reason);
         }
         self.t_s += dt;
         self.ticks += 1;
@@ -448,8 +478,10 @@ impl<B: Backend> Bridge<B> {
             dropped_total: self.gate.drops().total(),
             dropped: self.gate.drops().clone(),
             ticks: self.ticks,
+            faults: self.faults,
             mode: self.mode.name().to_owned(),
             reason: self.reason.clone(),
+            backend: self.backend.counters(),
         }
     }
 }

@@ -1,9 +1,11 @@
-//! The `robot-bridge` process: settings, the Zenoh session, the subscriber that feeds the
-//! gate, the controller-rate loop that ticks the core and publishes `JointState`, and the
-//! controlled stop on SIGTERM/SIGINT.
+//! The `robot-bridge` process: settings, the Zenoh session, the backend (the simulated arm,
+//! or ros2_control over rmw_zenoh on the same session), the subscriber that feeds the gate,
+//! the controller-rate loop that ticks the core and publishes `JointState`, and the controlled
+//! stop on SIGTERM/SIGINT.
 
 use std::future::Future;
 use std::path::PathBuf;
+use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -17,9 +19,13 @@ use sightline_transport::zenoh::pubsub::{Publisher, Subscriber};
 use sightline_transport::zenoh::qos::Priority;
 use sightline_transport::{DefaultEndpoints, TransportError, ZenohArgs, now_ns, stream_publisher};
 
-use crate::backend::SimulatedBackend;
+use crate::backend::Backend;
 use crate::bridge::{Bridge, BridgeConfig, Counters, load_model, simulated_backend};
-use crate::settings::{BackendKind, DEFAULT_SETTINGS_PATH, Settings, parse_joint_list};
+use crate::gate::DropCounts;
+use crate::ros2::{Ros2Backend, Ros2Config, STARTUP_GRACE};
+use crate::settings::{
+    BackendKind, DEFAULT_SETTINGS_PATH, Settings, SettingsError, parse_joint_list,
+};
 
 /// The command line.
 #[derive(Debug, Clone, clap::Parser)]
@@ -42,10 +48,23 @@ pub struct Cli {
     /// The arm's id (overrides the settings' `robot_id`).
     #[arg(long, value_name = "ID")]
     pub robot_id: Option<String>,
+    /// The controller behind the bridge (overrides the settings' `backend`).
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendKind>,
     /// Where the simulated arm starts, comma-separated, one per joint (rad or m); overrides
-    /// `simulated.initial_joints_rad`.
+    /// `simulated.initial_joints_rad`. The ros2 backend starts where the controller is.
     #[arg(long, value_name = "Q1,Q2,...", allow_hyphen_values = true)]
     pub initial_joints: Option<String>,
+    /// The ros2 backend's ROS_DOMAIN_ID (overrides `ros2.domain`).
+    #[arg(long, value_name = "N")]
+    pub ros_domain: Option<u32>,
+    /// The ros2 backend's sensor_msgs/JointState topic (overrides `ros2.joint_states_topic`).
+    #[arg(long, value_name = "TOPIC")]
+    pub joint_states_topic: Option<String>,
+    /// The ros2 backend's trajectory_msgs/JointTrajectory topic, a joint_trajectory_controller's
+    /// `<controller>/joint_trajectory` (overrides `ros2.trajectory_topic`).
+    #[arg(long, value_name = "TOPIC")]
+    pub trajectory_topic: Option<String>,
     /// Check the settings, print the resolved joints and limits, and exit.
     #[arg(long)]
     pub check: bool,
@@ -84,7 +103,10 @@ pub struct Prepared {
     pub model: RobotModel,
     pub config: BridgeConfig,
     pub keys: Keys,
+    /// The simulated arm's start (unused by the ros2 backend).
     pub initial_joints: Vec<f64>,
+    /// The ros2 backend's placement (resolved whichever backend runs).
+    pub ros2: Ros2Config,
 }
 
 /// Reads and checks everything the flags and settings name; every error is a usage error.
@@ -104,6 +126,42 @@ pub fn prepare(cli: &Cli) -> Result<Prepared, RunError> {
             .map_err(|reason| usage(format!("--robot-id {id:?} {reason}")))?;
         settings.robot_id = id.clone();
     }
+    if let Some(kind) = cli.backend {
+        settings.backend = kind;
+    }
+    let r = &mut settings.ros2;
+    if let Some(domain) = cli.ros_domain {
+        r.domain = domain;
+    }
+    if let Some(topic) = &cli.joint_states_topic {
+        r.joint_states_topic = topic.clone();
+    }
+    if let Some(topic) = &cli.trajectory_topic {
+        r.trajectory_topic = topic.clone();
+    }
+    settings
+        .ros2
+        .check(settings.tick_s())
+        .map_err(|(key, reason)| {
+            let flag = match key {
+                "ros2.joint_states_topic" if cli.joint_states_topic.is_some() => {
+                    Some("--joint-states-topic")
+                }
+                "ros2.trajectory_topic" if cli.trajectory_topic.is_some() => {
+                    Some("--trajectory-topic")
+                }
+                _ => None,
+            };
+            match flag {
+                Some(flag) => usage(format!("{flag}: {reason}")),
+                None => usage(SettingsError::Invalid {
+                    origin: origin.clone(),
+                    key: key.to_owned(),
+                    reason,
+                }),
+            }
+        })?;
+    let ros2 = Ros2Config::from_settings(&settings).map_err(usage)?;
     let keys = Keys::new(&cli.prefix).map_err(|e| usage(format!("--prefix: {e}")))?;
     let model = load_model(&settings, &origin).map_err(usage)?;
     let config = BridgeConfig::from_settings(&settings, &model, &origin).map_err(usage)?;
@@ -117,15 +175,22 @@ pub fn prepare(cli: &Cli) -> Result<Prepared, RunError> {
             format!("{origin} (simulated.initial_joints_rad)"),
         ),
     };
-    config
-        .check_initial_joints(&initial_joints, &source)
-        .map_err(usage)?;
+    match settings.backend {
+        BackendKind::Simulated => config
+            .check_initial_joints(&initial_joints, &source)
+            .map_err(usage)?,
+        BackendKind::Ros2 if cli.initial_joints.is_some() => tracing::warn!(
+            "--initial-joints is ignored: the ros2 backend starts where the controller reports the arm"
+        ),
+        BackendKind::Ros2 => {}
+    }
     Ok(Prepared {
         settings,
         model,
         config,
         keys,
         initial_joints,
+        ros2,
     })
 }
 
@@ -133,20 +198,42 @@ pub fn prepare(cli: &Cli) -> Result<Prepared, RunError> {
 pub fn describe(p: &Prepared) -> String {
     let c = &p.config;
     let mut out = format!(
-        "robot-bridge settings OK\nrobot_id: {}\nbackend: {:?}\ncommand key: {}\nstate key: {}\ncontroller: {} Hz, command period {} s, watchdog {} s\njoints (bridge limits: position, velocity, acceleration):\n",
+        "robot-bridge settings OK\nrobot_id: {}\nbackend: {}\ncommand key: {}\nstate key: {}\ncontroller: {} Hz, command period {} s, watchdog {} s\n",
         c.robot_id,
-        p.settings.backend,
+        p.settings.backend.name(),
         p.keys.robot_command(&c.robot_id).unwrap_or_default(),
         p.keys.robot_state(&c.robot_id).unwrap_or_default(),
         p.settings.controller.rate_hz,
         c.command_period_s,
         c.watchdog_timeout_s,
     );
-    for ((name, l), q0) in c.joint_names.iter().zip(&c.limits).zip(&p.initial_joints) {
+    let ros2 = p.settings.backend == BackendKind::Ros2;
+    if ros2 {
+        let r = &p.ros2;
         out.push_str(&format!(
-            "  {name}: [{:.4}, {:.4}], {:.4}/s, {:.3}/s², starts at {q0:.6}\n",
+            "ros2: node {} on domain {} (namespace {}, {:?})\njoint states: {} on {}\ntrajectories: {} on {}\nstate timeout: {} ms (first state awaited up to {} s)\n",
+            r.node_name,
+            r.ros.domain,
+            r.ros.namespace,
+            r.ros.distro,
+            r.joint_states_topic,
+            r.joint_states_key(),
+            r.trajectory_topic,
+            r.trajectory_key(),
+            r.state_timeout.as_millis(),
+            STARTUP_GRACE.as_secs(),
+        ));
+    }
+    out.push_str("joints (bridge limits: position, velocity, acceleration):\n");
+    for (k, (name, l)) in c.joint_names.iter().zip(&c.limits).enumerate() {
+        out.push_str(&format!(
+            "  {name}: [{:.4}, {:.4}], {:.4}/s, {:.3}/s²",
             l.lower, l.upper, l.velocity, l.acceleration
         ));
+        match p.initial_joints.get(k) {
+            Some(q0) if !ros2 => out.push_str(&format!(", starts at {q0:.6}\n")),
+            _ => out.push('\n'),
+        }
     }
     out
 }
@@ -168,6 +255,9 @@ const SUMMARY_INTERVAL: Duration = Duration::from_secs(10);
 
 /// The longest a shutdown may take before the process gives up waiting for the arm.
 const SHUTDOWN_LIMIT: Duration = Duration::from_secs(10);
+
+/// The longest the ros2 backend may take to send its last trajectory after the arm stopped.
+const FINISH_LIMIT: Duration = Duration::from_secs(1);
 
 /// The bridge's Zenoh declarations, kept alive while it runs.
 struct Wiring {
@@ -227,9 +317,11 @@ fn log_summary(counters: &Counters) {
         mode = counters.mode,
         accepted = counters.accepted,
         dropped = counters.dropped_total,
+        faults = counters.faults,
         rss_kb = memory,
-        "summary: dropped by reason {}",
-        serde_json::to_string(&counters.dropped).unwrap_or_default()
+        "summary: dropped by reason {}; backend {}",
+        serde_json::to_string(&counters.dropped).unwrap_or_default(),
+        serde_json::to_string(&counters.backend).unwrap_or_default()
     );
 }
 
@@ -282,30 +374,41 @@ async fn tick_loop<B: crate::backend::Backend>(
 pub async fn run(cli: Cli) -> Result<Counters, RunError> {
     // Watched from here on, so a signal during the set-up is not lost.
     let signal = shutdown_signal();
-    let Prepared {
-        settings,
-        model,
-        config,
-        keys,
-        initial_joints,
-    } = prepare(&cli)?;
-    let robot_id = config.robot_id.clone();
-    let tick = Duration::from_secs_f64(config.tick_s);
-    let backend: SimulatedBackend = match settings.backend {
-        BackendKind::Simulated => {
-            simulated_backend(&model, &initial_joints).map_err(|e| usage(e.to_string()))?
-        }
+    tokio::pin!(signal);
+    let prepared = prepare(&cli)?;
+    let simulated = match prepared.settings.backend {
+        BackendKind::Simulated => Some(
+            simulated_backend(&prepared.model, &prepared.initial_joints)
+                .map_err(|e| usage(e.to_string()))?,
+        ),
+        BackendKind::Ros2 => None,
     };
-    let bridge = Bridge::new(config, backend).map_err(|e| RunError::Failure(e.into()))?;
-    let bridge = Arc::new(Mutex::new(bridge));
     let session = cli
         .zenoh
         .open(&DefaultEndpoints::spoke())
         .await
         .map_err(transport)?;
-    let wiring = declare(&session, &keys, &robot_id, &bridge).await?;
-    tick_loop(&bridge, &wiring.state, tick, signal).await;
-    let counters = lock(&bridge).counters();
+    let result = match simulated {
+        Some(backend) => {
+            serve(
+                &session,
+                &prepared,
+                backend,
+                signal.as_mut(),
+                std::future::ready(()),
+            )
+            .await
+        }
+        None => serve_ros2(&session, &prepared, signal.as_mut()).await,
+    };
+    if let Err(e) = session.close().await {
+        tracing::warn!("closing the zenoh session: {e}");
+    }
+    result
+}
+
+/// Prints the counters line the tests and operators read at exit.
+fn print_counters(robot_id: &str, counters: &Counters) {
     let memory = memory_kb(None);
     let summary = serde_json::json!({
         "robot_id": robot_id,
@@ -314,9 +417,68 @@ pub async fn run(cli: Cli) -> Result<Counters, RunError> {
         "vm_hwm_kb": memory.map(|m| m.1),
     });
     println!("counters {summary}");
+}
+
+/// Runs the bridge over `backend` on `session` until it has stopped after a signal; then
+/// awaits `finish` (what the backend must still do) and reports the counters.
+async fn serve<B: Backend + 'static>(
+    session: &Session,
+    p: &Prepared,
+    backend: B,
+    signal: impl Future<Output = Shutdown>,
+    finish: impl Future<Output = ()>,
+) -> Result<Counters, RunError> {
+    let robot_id = p.config.robot_id.clone();
+    let tick = Duration::from_secs_f64(p.config.tick_s);
+    let bridge = Bridge::new(p.config.clone(), backend).map_err(|e| RunError::Failure(e.into()))?;
+    let bridge = Arc::new(Mutex::new(bridge));
+    let wiring = declare(session, &p.keys, &robot_id, &bridge).await?;
+    tick_loop(&bridge, &wiring.state, tick, signal).await;
     drop(wiring);
-    if let Err(e) = session.close().await {
-        tracing::warn!("closing the zenoh session: {e}");
-    }
+    finish.await;
+    let counters = lock(&bridge).counters();
+    print_counters(&robot_id, &counters);
     Ok(counters)
+}
+
+/// The ros2 backend: declares it on the session, waits for the controller's first joint
+/// state (up to [`STARTUP_GRACE`]; the bridge starts from it), then serves.
+async fn serve_ros2<S: Future<Output = Shutdown>>(
+    session: &Session,
+    p: &Prepared,
+    mut signal: Pin<&mut S>,
+) -> Result<Counters, RunError> {
+    let config = &p.ros2;
+    let (backend, link) = Ros2Backend::connect(session, config, p.config.joint_names.clone())
+        .await
+        .map_err(|e| RunError::Failure(e.into()))?;
+    tracing::info!(
+        "waiting up to {} s for the first joint state on {} ({})",
+        STARTUP_GRACE.as_secs(),
+        config.joint_states_topic,
+        config.joint_states_key()
+    );
+    tokio::select! {
+        waited = backend.wait_for_state(STARTUP_GRACE) => {
+            waited.map_err(|e| RunError::Failure(e.into()))?;
+        }
+        signal = &mut signal => {
+            tracing::info!("{}: exit before the first joint state; nothing was driven", signal.name());
+            let counters = Counters {
+                accepted: 0,
+                superseded: 0,
+                dropped_total: 0,
+                dropped: DropCounts::default(),
+                ticks: 0,
+                faults: 0,
+                mode: sightline_schemas::BridgeMode::Stopped.name().to_owned(),
+                reason: format!("{}: shut down before the first joint state", signal.name()),
+                backend: backend.counters(),
+            };
+            link.finish(FINISH_LIMIT).await;
+            print_counters(&p.config.robot_id, &counters);
+            return Ok(counters);
+        }
+    }
+    serve(session, p, backend, signal, link.finish(FINISH_LIMIT)).await
 }

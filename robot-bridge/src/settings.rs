@@ -10,6 +10,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+use sightline_transport::ros2::{Distro, fully_qualified};
 
 /// The documented default settings file, compiled in.
 pub const DEFAULT_SETTINGS: &str = include_str!("../config/default.toml");
@@ -43,11 +44,22 @@ pub enum SettingsError {
 }
 
 /// Which controller sits behind the bridge.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum BackendKind {
     /// The robot crate's kinematic [`sightline_robot::SimulatedArm`].
     Simulated,
+    /// A ros2_control `joint_trajectory_controller` over rmw_zenoh ([`crate::ros2`]).
+    Ros2,
+}
+
+impl BackendKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Simulated => "simulated",
+            Self::Ros2 => "ros2",
+        }
+    }
 }
 
 /// Every setting of the bridge (see `config/default.toml` for what each means).
@@ -62,6 +74,7 @@ pub struct Settings {
     pub limits: LimitSettings,
     pub gate: GateSettings,
     pub simulated: SimulatedSettings,
+    pub ros2: Ros2BackendSettings,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -111,6 +124,56 @@ pub struct GateSettings {
 #[serde(deny_unknown_fields)]
 pub struct SimulatedSettings {
     pub initial_joints_rad: Vec<f64>,
+}
+
+/// The `ros2` backend: where the controller is on the ROS graph.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2BackendSettings {
+    /// `ROS_DOMAIN_ID`.
+    pub domain: u32,
+    /// The bridge node's namespace; relative topic names resolve in it.
+    pub namespace: String,
+    pub distro: Distro,
+    pub joint_states_topic: String,
+    pub trajectory_topic: String,
+    pub state_timeout_ms: u64,
+}
+
+impl Ros2BackendSettings {
+    /// Checks the namespace, the topic names and the timeout; `Err((key, reason))`.
+    pub fn check(&self, tick_s: f64) -> Result<(), (&'static str, String)> {
+        if self.namespace != "/" {
+            match fully_qualified("/", &self.namespace) {
+                Ok(name) if name == self.namespace => {}
+                Ok(_) => {
+                    return Err((
+                        "ros2.namespace",
+                        format!("{:?} must be absolute (start with '/')", self.namespace),
+                    ));
+                }
+                Err(e) => return Err(("ros2.namespace", e.to_string())),
+            }
+        }
+        for (key, topic) in [
+            ("ros2.joint_states_topic", &self.joint_states_topic),
+            ("ros2.trajectory_topic", &self.trajectory_topic),
+        ] {
+            fully_qualified(&self.namespace, topic).map_err(|e| (key, e.to_string()))?;
+        }
+        let timeout_s = self.state_timeout_ms as f64 * 1e-3;
+        if !(2.0 * tick_s..=60.0).contains(&timeout_s) {
+            return Err((
+                "ros2.state_timeout_ms",
+                format!(
+                    "is {} ms; it must be at least two controller ticks ({:.1} ms) and at most 60000",
+                    self.state_timeout_ms,
+                    2e3 * tick_s
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn parse_table(text: &str, origin: &str) -> Result<toml::Table, SettingsError> {
@@ -290,6 +353,9 @@ impl Settings {
                 format!("is not finite ({v})"),
             ));
         }
+        self.ros2
+            .check(tick_s)
+            .map_err(|(key, reason)| bad(key, reason))?;
         Ok(())
     }
 
@@ -376,6 +442,18 @@ mod tests {
                 "[simulated]\ninitial_joints_rad = [nan]\n",
                 "simulated.initial_joints_rad[0]",
             ),
+            ("[ros2]\nstate_timeout_ms = 0\n", "ros2.state_timeout_ms"),
+            ("[ros2]\nstate_timeout_ms = 5\n", "ros2.state_timeout_ms"),
+            ("[ros2]\nnamespace = \"arm\"\n", "ros2.namespace"),
+            ("[ros2]\nnamespace = \"/a//b\"\n", "ros2.namespace"),
+            (
+                "[ros2]\njoint_states_topic = \"~/joint_states\"\n",
+                "ros2.joint_states_topic",
+            ),
+            (
+                "[ros2]\ntrajectory_topic = \"a b\"\n",
+                "ros2.trajectory_topic",
+            ),
         ] {
             let e = Settings::from_toml_str(text, "t.toml")
                 .unwrap_err()
@@ -386,10 +464,44 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("t.toml") && e.contains("rate_hz"), "{e}");
-        let e = Settings::from_toml_str("backend = \"ros2\"\n", "t.toml")
+        let e = Settings::from_toml_str("backend = \"ros3\"\n", "t.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("ros2"), "{e}");
+        assert!(e.contains("ros3"), "{e}");
+    }
+
+    #[test]
+    fn the_ros2_backend_is_chosen_and_placed_by_its_section() {
+        let s = Settings::defaults().unwrap();
+        assert_eq!(s.ros2.domain, 0);
+        assert_eq!(s.ros2.namespace, "/");
+        assert_eq!(s.ros2.distro, Distro::Jazzy);
+        assert_eq!(s.ros2.joint_states_topic, "/joint_states");
+        assert_eq!(
+            s.ros2.trajectory_topic,
+            "/joint_trajectory_controller/joint_trajectory"
+        );
+        assert_eq!(s.ros2.state_timeout_ms, 100);
+        let s = Settings::from_toml_str(
+            "backend = \"ros2\"\n[ros2]\ndomain = 7\ndistro = \"kilted\"\nnamespace = \"/arm\"\njoint_states_topic = \"joint_states\"\n",
+            "t.toml",
+        )
+        .unwrap();
+        assert_eq!(s.backend, BackendKind::Ros2);
+        assert_eq!((s.ros2.domain, s.ros2.distro), (7, Distro::Kilted));
+        assert_eq!(
+            s.ros2.trajectory_topic,
+            "/joint_trajectory_controller/joint_trajectory"
+        );
+        let e = Settings::from_toml_str("[ros2]\ndomain_id = 3\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("my.toml") && e.contains("ros2.domain_id"), "{e}");
+        assert!(e.contains("state_timeout_ms"), "{e}");
+        let e = Settings::from_toml_str("[ros2]\ndistro = \"humble\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("humble"), "{e}");
     }
 
     #[test]

@@ -1,6 +1,9 @@
 //! The bridge's core on the shipped iiwa with the simulated backend, in simulated time: the
 //! watchdog, the controlled stop, resuming from the measured state, a restarted planner,
-//! shutdown, and the limits held at every tick throughout.
+//! shutdown, a backend fault, and the limits held at every tick throughout.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use robot_bridge::bridge::{load_model, simulated_backend};
 use robot_bridge::{Bridge, BridgeConfig, DropReason, Settings, SimulatedBackend};
@@ -336,4 +339,153 @@ impl DefaultForTest for JointCommand {
             newest_frame_stamp_ns: 0,
         }
     }
+}
+
+/// The simulated arm behind a switch that makes its state stop coming (as a ROS 2
+/// controller's `/joint_states` can), recording every set point written.
+struct Flaky {
+    inner: SimulatedBackend,
+    failing: Arc<AtomicBool>,
+    written: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+impl robot_bridge::Backend for Flaky {
+    fn name(&self) -> &'static str {
+        "flaky"
+    }
+
+    fn joint_names(&self) -> &[String] {
+        self.inner.joint_names()
+    }
+
+    fn write(
+        &mut self,
+        setpoint: &robot_bridge::SetPoint,
+        dt_s: f64,
+    ) -> Result<(), robot_bridge::BackendError> {
+        self.written
+            .push((setpoint.positions.clone(), setpoint.velocities.clone()));
+        self.inner.write(setpoint, dt_s)
+    }
+
+    fn read(
+        &mut self,
+        state: &mut robot_bridge::MeasuredState,
+    ) -> Result<(), robot_bridge::BackendError> {
+        if self.failing.load(Ordering::Relaxed) {
+            return Err(robot_bridge::BackendError::Controller {
+                backend: "flaky",
+                message: "no state".into(),
+            });
+        }
+        self.inner.read(state)
+    }
+}
+
+#[test]
+fn a_backend_fault_brakes_under_control_streams_the_stop_and_holds() {
+    let settings = Settings::defaults().unwrap();
+    let model = load_model(&settings, "test").unwrap();
+    let config = BridgeConfig::from_settings(&settings, &model, "test").unwrap();
+    let inner = simulated_backend(&model, &settings.simulated.initial_joints_rad).unwrap();
+    let failing = Arc::new(AtomicBool::new(false));
+    let backend = Flaky {
+        inner,
+        failing: Arc::clone(&failing),
+        written: Vec::new(),
+    };
+    let mut bridge = Bridge::new(config.clone(), backend).unwrap();
+    // Move joint 1 along a ramp the gate accepts from rest.
+    let q0 = bridge.measured().positions.clone();
+    let mut now_ns = T0_NS;
+    let ticks_per_command = (config.command_period_s / config.tick_s).round() as usize;
+    for k in 0..20u64 {
+        let t = (k + 1) as f64 * config.command_period_s;
+        let mut q = q0.clone();
+        let mut v = vec![0.0; 7];
+        q[0] += 0.4 * (1.0 - (2.0 * t).cos());
+        v[0] = 0.8 * (2.0 * t).sin();
+        let c = JointCommand {
+            header: Header::new(now_ns, k, "iiwa_link_0"),
+            planner_id: "p".into(),
+            joint_names: config.joint_names.clone(),
+            positions: q,
+            velocities: v,
+            valid_until_ns: now_ns + 150_000_000,
+            step: k,
+            newest_frame_stamp_ns: 0,
+        };
+        bridge.on_command(&c.encode(), now_ns).unwrap();
+        for _ in 0..ticks_per_command {
+            bridge.tick();
+            now_ns += (config.tick_s * 1e9) as i64;
+        }
+    }
+    let speed = bridge.setpoint().velocities[0].abs();
+    assert!(speed > 0.3, "moving at {speed} rad/s");
+    let stop_s = bridge.setpoint().stopping_time_s(&config.limits);
+    // The state stops coming: Fault at the next tick, counted, and the stop begins.
+    failing.store(true, Ordering::Relaxed);
+    bridge.tick();
+    assert_eq!(bridge.mode(), BridgeMode::Fault);
+    assert!(
+        bridge.reason().contains("stopping within"),
+        "{}",
+        bridge.reason()
+    );
+    assert_eq!(bridge.counters().faults, 1);
+    let fault_at = bridge.backend().written.len();
+    let mut braking_ticks = 0;
+    while bridge.setpoint().velocities.iter().any(|v| *v != 0.0) {
+        bridge.tick();
+        braking_ticks += 1;
+        assert!(braking_ticks < 1000, "never came to rest");
+    }
+    assert!(
+        braking_ticks as f64 * config.tick_s <= stop_s + 2.0 * config.tick_s,
+        "{braking_ticks} ticks for a {stop_s} s stop"
+    );
+    assert!(
+        bridge.reason().contains("stopped within"),
+        "{}",
+        bridge.reason()
+    );
+    for _ in 0..10 {
+        bridge.tick();
+    }
+    // Every braking set point went to the backend, each within the deceleration limit of
+    // the last, ending in holds at one position with zero velocity.
+    let written = &bridge.backend().written;
+    for pair in written[fault_at - 1..].windows(2) {
+        for (j, l) in config.limits.iter().enumerate() {
+            let dv = (pair[1].1[j] - pair[0].1[j]).abs();
+            assert!(dv <= l.acceleration * config.tick_s * (1.0 + 1e-9), "{dv}");
+        }
+    }
+    let holds = &written[written.len() - 10..];
+    assert!(
+        holds
+            .iter()
+            .all(|(q, v)| q == &holds[0].0 && v.iter().all(|v| *v == 0.0))
+    );
+    // Still one fault, commands refused, and done once shut down.
+    assert_eq!(bridge.counters().faults, 1);
+    let q = bridge.measured().positions.clone();
+    let c = JointCommand {
+        header: Header::new(now_ns, 100, "iiwa_link_0"),
+        planner_id: "p".into(),
+        joint_names: config.joint_names.clone(),
+        positions: q,
+        velocities: vec![0.0; 7],
+        valid_until_ns: now_ns + 150_000_000,
+        step: 100,
+        newest_frame_stamp_ns: 0,
+    };
+    assert_eq!(
+        bridge.on_command(&c.encode(), now_ns).unwrap_err().reason,
+        DropReason::Faulted
+    );
+    assert!(!bridge.is_done());
+    bridge.begin_shutdown();
+    assert!(bridge.is_done());
 }
