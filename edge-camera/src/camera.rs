@@ -10,7 +10,7 @@ use sightline_schemas::{CameraInfo, DepthFrame, Header, WireMessage};
 
 use crate::inputs::SharedInputs;
 use crate::settings::Settings;
-use crate::source::{Capture, FrameSource, Skip};
+use crate::source::{Capture, FrameSource, Ros2Feed, Skip};
 use sightline_wire::{CameraDescription, codec_to_wire, intrinsics_to_wire};
 
 /// Counts of what the camera did.
@@ -42,7 +42,8 @@ pub struct FrameTimings {
 pub struct FrameOutput {
     pub depth: Vec<u8>,
     pub markers: Option<Vec<u8>>,
-    /// The stamp both messages carry (clock offset included).
+    /// The depth frame's stamp (clock offset included); the markers carry it too unless
+    /// they were read in a picture of another instant (a ROS 2 camera's image).
     pub stamp_ns: i64,
     pub seq: u64,
     pub timings: FrameTimings,
@@ -107,6 +108,11 @@ impl Camera {
         self.source.description()
     }
 
+    /// The source's network feed, when it is handed its frames (a ROS 2 driver).
+    pub fn feed(&self) -> Option<&Ros2Feed> {
+        self.source.feed()
+    }
+
     /// The joint names the source needs, if it renders from the simulator's inputs.
     pub fn joint_names(&self) -> Option<Vec<String>> {
         self.source.joint_names().map(<[String]>::to_vec)
@@ -143,11 +149,15 @@ impl Camera {
             stamp_ns,
             image,
             markers,
+            markers_stamp_ns,
             capture_us,
             detect_us,
         } = self.source.capture(inputs, now_ns)?;
         // Not `self.stamp`: the image still borrows the source.
-        let stamp_ns = stamp_ns.saturating_add(self.clock_offset_ns).max(0);
+        let offset_ns = self.clock_offset_ns;
+        let shifted = |ns: i64| ns.saturating_add(offset_ns).max(0);
+        let markers_stamp_ns = shifted(markers_stamp_ns.unwrap_or(stamp_ns));
+        let stamp_ns = shifted(stamp_ns);
         let mut timings = FrameTimings {
             capture_us,
             detect_us,
@@ -164,9 +174,10 @@ impl Camera {
         let header = Header::new(stamp_ns, self.seq, self.frame_id.clone());
         let description = self.source.description();
         let found = markers.as_ref().map(|m| m.camera_from_target.is_some());
+        let markers_header = Header::new(markers_stamp_ns, self.seq, self.frame_id.clone());
         let markers = markers
             .as_ref()
-            .map(|m| m.to_message(header.clone(), &self.camera_id, detect_us as f32));
+            .map(|m| m.to_message(markers_header, &self.camera_id, detect_us as f32));
         let frame = DepthFrame {
             header,
             camera_id: self.camera_id.clone(),

@@ -12,8 +12,9 @@ use sightline_perception::DepthCodec;
 use sightline_transport::ZenohArgs;
 use tracing::info;
 
-/// One Sightline edge camera: renders (or plays back) depth frames, encodes them and
-/// publishes DepthFrame and MarkerDetections over Zenoh, answers CameraInfo queries.
+/// One Sightline edge camera: renders, plays back or takes from a ROS 2 driver its depth
+/// frames, encodes them and publishes DepthFrame and MarkerDetections over Zenoh, answers
+/// CameraInfo queries.
 #[derive(Debug, Parser)]
 #[command(name = "edge-camera", version, about)]
 struct Args {
@@ -27,7 +28,8 @@ struct Args {
     /// Deployment prefix of every key.
     #[arg(long)]
     prefix: Option<String>,
-    /// The scenario file a simulated camera renders (default: the shipped paper.toml).
+    /// The scenario file a simulated camera renders (default: the shipped paper.toml); a
+    /// ROS 2 camera takes its mount, range and target from it unless its settings give them.
     #[arg(long, value_name = "FILE")]
     scenario: Option<PathBuf>,
     /// Which camera of the scenario to be (default: the one named like --camera-id).
@@ -48,9 +50,24 @@ struct Args {
     /// Depth codec: raw, rvl, zstd or rvl_zstd.
     #[arg(long)]
     codec: Option<DepthCodec>,
-    /// Frames per second (0 = the source's own rate).
+    /// Frames per second (0 = the source's own rate; for --source ros2, the most).
     #[arg(long)]
     rate_hz: Option<f64>,
+    /// --source ros2: the driver's ROS_DOMAIN_ID.
+    #[arg(long, value_name = "N")]
+    ros_domain: Option<u32>,
+    /// --source ros2: the depth image topic (16UC1 mm or 32FC1 m) [default:
+    /// /<camera-id>/depth/image_raw].
+    #[arg(long, value_name = "TOPIC")]
+    depth_topic: Option<String>,
+    /// --source ros2: the depth image's CameraInfo topic [default:
+    /// /<camera-id>/depth/camera_info].
+    #[arg(long, value_name = "TOPIC")]
+    info_topic: Option<String>,
+    /// --source ros2: a mono8/rgb8/bgr8 image registered to the depth image, for AprilTag
+    /// detection [default: none].
+    #[arg(long, value_name = "TOPIC")]
+    image_topic: Option<String>,
     /// Fault injection: add this offset to every published stamp (ms, may be negative).
     #[arg(long, allow_negative_numbers = true)]
     clock_offset_ms: Option<i64>,
@@ -100,6 +117,19 @@ impl Args {
         }
         if let Some(v) = self.clock_offset_ms {
             s.clock_offset_ms = v;
+        }
+        let ros2 = &mut s.source.ros2;
+        if let Some(v) = self.ros_domain {
+            ros2.domain = v;
+        }
+        if let Some(v) = &self.depth_topic {
+            ros2.depth_topic.clone_from(v);
+        }
+        if let Some(v) = &self.info_topic {
+            ros2.info_topic.clone_from(v);
+        }
+        if let Some(v) = &self.image_topic {
+            ros2.image_topic.clone_from(v);
         }
         s.validate()?;
         Ok(s)

@@ -28,6 +28,19 @@ pub enum Skip {
     EncodeFailed {
         reason: String,
     },
+    /// A ROS 2 source has had no valid `CameraInfo` yet: it knows no intrinsics.
+    NoCameraInfo {
+        topic: String,
+    },
+    /// A ROS 2 source's depth topic is silent: nothing arrived for `age_ms` (since the
+    /// newest image; since the start when `ever` is false).
+    DepthSilent {
+        topic: String,
+        age_ms: f64,
+        ever: bool,
+    },
+    /// A ROS 2 source has no depth image newer than the last one handed over.
+    NoNewFrame,
 }
 
 impl Skip {
@@ -43,6 +56,9 @@ impl Skip {
             Skip::EndOfRecording => "end-of-recording",
             Skip::FrameUnreadable { .. } => "frame-unreadable",
             Skip::EncodeFailed { .. } => "encode-failed",
+            Skip::NoCameraInfo { .. } => "no-camera-info",
+            Skip::DepthSilent { .. } => "depth-silent",
+            Skip::NoNewFrame => "no-new-frame",
         }
     }
 }
@@ -76,6 +92,27 @@ impl std::fmt::Display for Skip {
             Skip::EndOfRecording => f.write_str("end of the recording"),
             Skip::FrameUnreadable { reason } => write!(f, "frame unreadable: {reason}"),
             Skip::EncodeFailed { reason } => write!(f, "depth encoding failed: {reason}"),
+            Skip::NoCameraInfo { topic } => write!(
+                f,
+                "no valid CameraInfo on {topic} yet: the intrinsics come from there (is the camera driver publishing it?)"
+            ),
+            Skip::DepthSilent {
+                topic,
+                age_ms,
+                ever: true,
+            } => write!(
+                f,
+                "depth topic {topic} silent: the newest image arrived {age_ms:.0} ms ago"
+            ),
+            Skip::DepthSilent {
+                topic,
+                age_ms,
+                ever: false,
+            } => write!(
+                f,
+                "no depth image on {topic} in {age_ms:.0} ms (is the camera driver running, on this ROS domain?)"
+            ),
+            Skip::NoNewFrame => f.write_str("no depth image newer than the last one published"),
         }
     }
 }

@@ -339,6 +339,7 @@ impl FrameSource for RecordedSource {
             stamp_ns: now_ns,
             image: &self.image,
             markers: None,
+            markers_stamp_ns: None,
             capture_us: started.elapsed().as_secs_f64() * 1e6,
             detect_us: 0.0,
         })

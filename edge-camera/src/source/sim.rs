@@ -12,8 +12,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3};
+use sightline_fiducial::{FiducialError, GrayImage};
 use sightline_perception::RangeLimits;
-use sightline_robot::{Capsule, RobotError, RobotModel};
+use sightline_robot::{CameraMount, Capsule, RobotError, RobotModel};
 use sightline_sim::detect::CameraView;
 use sightline_sim::scenario::CameraSpec;
 use sightline_sim::world::{Stream, rng_stream};
@@ -22,7 +23,7 @@ use sightline_sim::{
     RenderedDetector, RenderedError, Renderer, ScenarioFile, SceneView, SimError, World,
 };
 
-use super::{Capture, FrameSource, Skip};
+use super::{Capture, FrameSource, MarkerSetup, Skip};
 use crate::inputs::{Freshness, SharedInputs};
 use crate::settings::{MarkerMode, Settings};
 use sightline_wire::CameraDescription;
@@ -42,6 +43,8 @@ pub enum SimSourceError {
         camera: String,
         source: RenderedError,
     },
+    #[error("the scenario's target: {0}")]
+    Target(#[from] FiducialError),
 }
 
 /// A simulated camera's marker detector.
@@ -85,6 +88,70 @@ fn ms_to_ns(ms: u64) -> i64 {
     i64::try_from(ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX)
 }
 
+/// The camera `name` of `file`, with its place in the file (0 wrist, 1 external).
+fn find_camera<'f>(
+    file: &'f ScenarioFile,
+    name: &str,
+) -> Result<(usize, &'f CameraSpec), SimSourceError> {
+    let specs: [&CameraSpec; 2] = [&file.wrist_camera, &file.external_camera];
+    specs
+        .into_iter()
+        .enumerate()
+        .find(|(_, spec)| spec.id == name)
+        .ok_or_else(|| SimSourceError::UnknownCamera {
+            name: name.to_owned(),
+            known: specs.iter().map(|s| s.id.clone()).collect(),
+        })
+}
+
+/// The mount of `spec` on `model`, and its link's index for a camera on the robot.
+fn mount_of(
+    spec: &CameraSpec,
+    model: &RobotModel,
+) -> Result<(CameraMount, Option<usize>), SimSourceError> {
+    spec.mount
+        .to_mount(model)
+        .map_err(|link| SimSourceError::UnknownMountLink {
+            camera: spec.id.clone(),
+            link,
+        })
+}
+
+/// Where the scenario camera `settings.scenario_camera()` of `file` is and what depth range
+/// it has: what a ROS 2 camera standing in for it takes when its settings give no mount.
+/// The mount's link is checked on the scenario's robot (its URDF read relative to
+/// `repo_root` unless it is the shipped one).
+pub fn scenario_camera(
+    file: &ScenarioFile,
+    repo_root: &Path,
+    settings: &Settings,
+) -> Result<(CameraMount, RangeLimits), SimSourceError> {
+    let (_, spec) = find_camera(file, settings.scenario_camera())?;
+    let model = sightline_sim::load_robot(file, repo_root)?;
+    let (mount, _) = mount_of(spec, &model)?;
+    let sensor = DepthSensor::from_spec(spec);
+    Ok((
+        mount,
+        RangeLimits {
+            min_m: sensor.min_range_m,
+            max_m: sensor.max_range_m,
+        },
+    ))
+}
+
+/// The scenario's target and how its rendered detection reads it (`[detection.rendered]`:
+/// the tag layout, the AprilTag detector, the pose settings, the prior's age): what a ROS 2
+/// camera's marker detection takes when its settings name no layout.
+pub fn scenario_markers(file: &ScenarioFile) -> Result<MarkerSetup, SimSourceError> {
+    let rendered = &file.detection.rendered;
+    Ok(MarkerSetup {
+        layout: rendered.layout(file.target.edge_m)?,
+        detector: rendered.detector.clone(),
+        pose: rendered.pose.clone(),
+        prior_max_age_s: rendered.prior_max_age_s,
+    })
+}
+
 impl SimSource {
     /// The camera `settings.scenario_camera()` of `file`, with the scenario's robot (its
     /// URDF read relative to `repo_root` unless it is the shipped one).
@@ -93,24 +160,9 @@ impl SimSource {
         repo_root: &Path,
         settings: &Settings,
     ) -> Result<Self, SimSourceError> {
-        let name = settings.scenario_camera();
-        let specs: [&CameraSpec; 2] = [&file.wrist_camera, &file.external_camera];
-        let (camera_index, spec) = specs
-            .iter()
-            .enumerate()
-            .find(|(_, spec)| spec.id == name)
-            .ok_or_else(|| SimSourceError::UnknownCamera {
-                name: name.to_owned(),
-                known: specs.iter().map(|s| s.id.clone()).collect(),
-            })?;
+        let (camera_index, spec) = find_camera(file, settings.scenario_camera())?;
         let model = sightline_sim::load_robot(file, repo_root)?;
-        let (mount, link_index) =
-            spec.mount
-                .to_mount(&model)
-                .map_err(|link| SimSourceError::UnknownMountLink {
-                    camera: spec.id.clone(),
-                    link,
-                })?;
+        let (mount, link_index) = mount_of(spec, &model)?;
         let detector = match settings.source.sim.markers {
             MarkerMode::Geometric => Some(SimDetector::Geometric(Box::new(
                 GeometricDetector::new(file.detection.clone()),
@@ -168,6 +220,17 @@ impl SimSource {
     /// True when this camera detects markers.
     pub fn detects(&self) -> bool {
         self.detector.is_some()
+    }
+
+    /// The intensity image the rendered detector made of the last frame (the target's
+    /// tags drawn in, hidden by what stands in front of them, lit, blurred and noisy as the
+    /// scenario's `[detection.rendered]` says): what a colour camera beside the depth
+    /// camera would see. `None` unless the markers are `rendered` and a frame was captured.
+    pub fn intensity_image(&self) -> Option<&GrayImage> {
+        match &self.detector {
+            Some(SimDetector::Rendered(detector)) => detector.image(),
+            _ => None,
+        }
     }
 
     fn world_from_camera(&self) -> Isometry3<f64> {
@@ -276,6 +339,7 @@ impl FrameSource for SimSource {
             image: self.renderer.image(),
             markers: detection
                 .map(|d| marker_report(&d, &self.description.intrinsics, self.world.target.edge_m)),
+            markers_stamp_ns: None,
             capture_us,
             detect_us,
         })
