@@ -8,6 +8,11 @@
 //! to fuse), and publishes a
 //! `JointCommand` (real-time priority, express, dropped on congestion) and a
 //! `PlannerStatus`. The lock-step evaluation calls the same two functions in one step.
+//!
+//! With `[ros2] enabled` (the default) each step's camera goal and target are also shown on
+//! the ROS 2 graph as `geometry_msgs/msg/PoseStamped` (node `sightline_planner`, rmw_zenoh's
+//! keys): the control thread hands them to a task through a latest-wins channel and never
+//! waits on the network for them.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,6 +31,7 @@ use sightline_schemas::{
     Header, JointCommand, Keys, ObjectiveTerms, PlannerStatus, StageTimings, WireMessage,
 };
 use sightline_transport::process::{PerKind, shutdown_signal};
+use sightline_transport::ros2::{Qos, Ros2Node, Ros2Publisher};
 use sightline_transport::zenoh::Session;
 use sightline_transport::zenoh::Wait;
 use sightline_transport::zenoh::liveliness::LivelinessToken;
@@ -34,11 +40,13 @@ use sightline_transport::zenoh::qos::Priority;
 use sightline_transport::{
     DefaultEndpoints, ZenohArgs, command_publisher, now_ns, stream_publisher,
 };
+use sightline_wire::ros2::msg::{Header as RosHeader, Point, Pose, PoseStamped, Time};
 use sightline_wire::{depth_input, ik_outcome_to_wire};
+use tokio::sync::watch;
 use tracing::{info, warn};
 
 use crate::inputs::{ArmState, Inputs, TakenFrame};
-use crate::settings::{Settings, SettingsError};
+use crate::settings::{Ros2Output, Settings, SettingsError};
 
 /// The `planner-service` command line.
 #[derive(Debug, clap::Parser)]
@@ -251,6 +259,95 @@ fn status_of(
     }
 }
 
+/// The node name the planner has on the ROS 2 graph.
+pub const ROS2_NODE: &str = "sightline_planner";
+
+/// The ROS frame of both poses: Sightline's world frame.
+pub const ROS2_FRAME: &str = "world";
+
+/// What one step shows on the ROS 2 graph.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RosPoses {
+    /// The camera pose the step's command reaches (`None` while the arm holds).
+    pub camera_goal: Option<PoseStamped>,
+    /// The target position the step tracked, with the identity orientation (`None` with no
+    /// target, or one held past `target_hold_s`).
+    pub target: Option<PoseStamped>,
+}
+
+/// A step's camera goal and target as `PoseStamped` in the world frame, stamped `stamp_ns`
+/// (the step's time, as its command and status).
+pub fn ros_poses(out: &StepOutput, stamp_ns: i64) -> RosPoses {
+    let header = || RosHeader {
+        stamp: Time::from_ns(stamp_ns),
+        frame_id: ROS2_FRAME.to_owned(),
+    };
+    RosPoses {
+        camera_goal: out.world_from_camera_goal.map(|goal| PoseStamped {
+            header: header(),
+            pose: Pose::from_isometry(&goal),
+        }),
+        target: out.target_in_world.map(|p| PoseStamped {
+            header: header(),
+            pose: Pose {
+                position: Point {
+                    x: p.x,
+                    y: p.y,
+                    z: p.z,
+                },
+                ..Pose::default()
+            },
+        }),
+    }
+}
+
+/// The planner's ROS 2 node and its two publishers.
+struct RosOutput {
+    _node: Ros2Node,
+    camera_goal: Ros2Publisher<PoseStamped>,
+    target: Ros2Publisher<PoseStamped>,
+}
+
+/// Declares the node and its publishers (reliable, keep last 10: what RViz's pose display
+/// asks for by default).
+async fn declare_ros2(session: &Session, settings: &Ros2Output) -> anyhow::Result<RosOutput> {
+    let node = Ros2Node::new(session, &settings.node_settings(), ROS2_NODE).await?;
+    let camera_goal = node
+        .publisher::<PoseStamped>(&settings.camera_goal_topic, Qos::DEFAULT)
+        .await?;
+    let target = node
+        .publisher::<PoseStamped>(&settings.target_pose_topic, Qos::DEFAULT)
+        .await?;
+    Ok(RosOutput {
+        _node: node,
+        camera_goal,
+        target,
+    })
+}
+
+/// Publishes the newest poses the control loop handed over, until the loop drops its
+/// sender. Poses the loop replaced before this task took them are not sent (latest wins);
+/// failures are counted and logged at most every 5 s.
+async fn publish_ros2(output: RosOutput, mut poses: watch::Receiver<RosPoses>) {
+    let mut failures = 0u64;
+    let mut warn = PerKind::new(Duration::from_secs(5));
+    while poses.changed().await.is_ok() {
+        let newest = poses.borrow_and_update().clone();
+        for (publisher, pose) in [
+            (&output.camera_goal, newest.camera_goal),
+            (&output.target, newest.target),
+        ] {
+            let Some(pose) = pose else { continue };
+            if let Err(e) = publisher.publish(&pose).await {
+                failures += 1;
+                if warn.ready("ros2 publish") {
+                    warn!("ROS 2: {e} ({failures} failed so far)");
+                }
+            }
+        }
+    }
+}
+
 /// What the Zenoh callbacks share with the control loop.
 #[derive(Clone)]
 struct Shared {
@@ -425,6 +522,23 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let wiring = runtime
         .block_on(declare(&session, &keys, &settings, &shared))
         .map_err(runtime_error)?;
+    let ros2 = if settings.ros2.enabled {
+        let output = runtime
+            .block_on(declare_ros2(&session, &settings.ros2))
+            .context("declaring the ROS 2 node")
+            .map_err(runtime_error)?;
+        info!(
+            "ROS 2 (domain {}): node {ROS2_NODE} publishes geometry_msgs/msg/PoseStamped on {} and {}",
+            settings.ros2.domain,
+            output.camera_goal.topic(),
+            output.target.topic()
+        );
+        let (sender, receiver) = watch::channel(RosPoses::default());
+        Some((sender, runtime.spawn(publish_ros2(output, receiver))))
+    } else {
+        None
+    };
+    let (ros2_poses, ros2_task) = ros2.unzip();
     let stop = shared.stop.clone();
     runtime.spawn(async move {
         let signal = shutdown_signal().await;
@@ -448,10 +562,16 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let deadline = args
         .duration_s
         .map(|s| Instant::now() + Duration::from_secs_f64(s));
-    let mut control = ControlLoop::new(planner, &settings, shared, wiring);
+    let mut control = ControlLoop::new(planner, &settings, shared, wiring, ros2_poses);
     control.run(deadline)?;
     info!("planner `{}` stopping", settings.planner_id);
+    // Dropping the loop drops the poses' sender: the ROS 2 task sends what it holds and
+    // ends, undeclaring its node (a bound, not a wait: it never blocks on the network).
     drop(control);
+    if let Some(task) = ros2_task {
+        let _ =
+            runtime.block_on(async { tokio::time::timeout(Duration::from_secs(2), task).await });
+    }
     runtime
         .block_on(async { session.close().await })
         .map_err(|e| runtime_error(anyhow::anyhow!("{e}")))?;
@@ -493,10 +613,18 @@ struct ControlLoop {
     seq: u64,
     summary: StatusSummary,
     last_summary: Instant,
+    /// Where each step's ROS 2 poses go (`None` with `[ros2] enabled = false`).
+    ros2: Option<watch::Sender<RosPoses>>,
 }
 
 impl ControlLoop {
-    fn new(planner: Planner, settings: &Settings, shared: Shared, wiring: Wiring) -> Self {
+    fn new(
+        planner: Planner,
+        settings: &Settings,
+        shared: Shared,
+        wiring: Wiring,
+        ros2: Option<watch::Sender<RosPoses>>,
+    ) -> Self {
         let policy = settings.real_time();
         Self {
             base_link: planner.model().base_link().to_owned(),
@@ -515,6 +643,7 @@ impl ControlLoop {
             seq: 0,
             summary: StatusSummary::default(),
             last_summary: Instant::now(),
+            ros2,
         }
     }
 
@@ -703,6 +832,10 @@ impl ControlLoop {
         // timings (`total_us` is the step's: target, optimisation and IK).
         out.set_map_update(update);
         self.publish_status(&out, now);
+        if let Some(ros2) = &self.ros2 {
+            // Never blocks: the task publishes, and a pose it has not taken yet is replaced.
+            ros2.send_replace(ros_poses(&out, now));
+        }
         Ok(())
     }
 

@@ -8,6 +8,7 @@ use serde::Deserialize;
 pub use sightline_planner::Trigger;
 use sightline_planner::{PlannerConfig, RealTimeConfig, UConfiguration};
 use sightline_reach::ReachQueryConfig;
+use sightline_transport::ros2::{Distro, Ros2Settings, fully_qualified};
 
 /// The documented defaults.
 pub const DEFAULT_SETTINGS: &str = include_str!("../config/default.toml");
@@ -44,6 +45,37 @@ pub struct ReachabilitySettings {
     pub query: ReachQueryConfig,
 }
 
+/// What the planner shows on the ROS 2 graph (rmw_zenoh keys on the same Zenoh network):
+/// its camera goal and the target's position as `geometry_msgs/msg/PoseStamped` in the
+/// `world` frame, for RViz.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Output {
+    /// Publish them at all.
+    pub enabled: bool,
+    /// `ROS_DOMAIN_ID`.
+    pub domain: u32,
+    /// The node's namespace (`/` for the root); relative topic names resolve in it.
+    pub namespace: String,
+    pub distro: Distro,
+    /// The camera pose each step's command reaches.
+    pub camera_goal_topic: String,
+    /// The target position the step tracked (identity orientation: the planner estimates
+    /// the target's position only).
+    pub target_pose_topic: String,
+}
+
+impl Ros2Output {
+    /// The node's place on the graph.
+    pub fn node_settings(&self) -> Ros2Settings {
+        Ros2Settings {
+            domain: self.domain,
+            namespace: self.namespace.clone(),
+            distro: self.distro,
+        }
+    }
+}
+
 /// Everything the planner service reads.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -60,6 +92,7 @@ pub struct Settings {
     pub robot: RobotSettings,
     pub reachability: ReachabilitySettings,
     pub planner: PlannerConfig,
+    pub ros2: Ros2Output,
 }
 
 /// Why settings could not be used.
@@ -167,6 +200,30 @@ impl Settings {
                 });
             }
         }
+        if self.ros2.namespace != "/" {
+            if !self.ros2.namespace.starts_with('/') {
+                return Err(SettingsError::Invalid {
+                    key: "ros2.namespace",
+                    reason: format!(
+                        "{:?} must be absolute (start with '/')",
+                        self.ros2.namespace
+                    ),
+                });
+            }
+            fully_qualified("/", &self.ros2.namespace).map_err(|e| SettingsError::Invalid {
+                key: "ros2.namespace",
+                reason: e.to_string(),
+            })?;
+        }
+        for (key, topic) in [
+            ("ros2.camera_goal_topic", &self.ros2.camera_goal_topic),
+            ("ros2.target_pose_topic", &self.ros2.target_pose_topic),
+        ] {
+            fully_qualified(&self.ros2.namespace, topic).map_err(|e| SettingsError::Invalid {
+                key,
+                reason: e.to_string(),
+            })?;
+        }
         // The step is the control period, and the terms follow `u`.
         self.planner.step_s = 1.0 / self.rate_hz;
         self.planner.optimizer.set_configuration(self.u);
@@ -244,5 +301,40 @@ mod tests {
         assert!(Settings::from_overlay("rate_hz = -1.0\n", "t").is_err());
         assert!(Settings::from_overlay("robot_id = \"a/b\"\n", "t").is_err());
         assert!(Settings::from_overlay("u = \"everything\"\n", "t").is_err());
+    }
+
+    #[test]
+    fn the_ros2_section_has_rviz_defaults_and_refuses_bad_names_and_keys() {
+        let ros2 = Settings::defaults().unwrap().ros2;
+        assert!(ros2.enabled);
+        assert_eq!(ros2.node_settings(), Ros2Settings::default());
+        assert_eq!(ros2.camera_goal_topic, "/sightline/camera_goal");
+        assert_eq!(ros2.target_pose_topic, "/sightline/target_pose");
+        let ros2 = Settings::from_overlay(
+            "[ros2]\ndomain = 3\nnamespace = \"/arm\"\ndistro = \"kilted\"\n",
+            "t",
+        )
+        .unwrap()
+        .ros2;
+        assert_eq!((ros2.domain, ros2.distro), (3, Distro::Kilted));
+        for (overlay, needle) in [
+            (
+                "[ros2]\ncamera_goal_topic = \"a b\"\n",
+                "ros2.camera_goal_topic",
+            ),
+            (
+                "[ros2]\ntarget_pose_topic = \"\"\n",
+                "ros2.target_pose_topic",
+            ),
+            ("[ros2]\nnamespace = \"/arm//x\"\n", "ros2.namespace"),
+            ("[ros2]\nnamespace = \"arm\"\n", "ros2.namespace"),
+            ("[ros2]\ndistro = \"humble\"\n", "humble"),
+            ("[ros2]\ndomian = 3\n", "domian"),
+        ] {
+            let error = Settings::from_overlay(overlay, "t")
+                .unwrap_err()
+                .to_string();
+            assert!(error.contains(needle), "{overlay}: {error}");
+        }
     }
 }

@@ -18,12 +18,28 @@ pub struct Args {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Read one CDR message (with its encapsulation header) on stdin, print it as JSON.
+    ///
+    /// Field names are the .msg names, nested messages objects, arrays lists (uint8[] too).
+    /// NaN and infinities print as null (JSON has no such numbers). A payload that is not
+    /// the type is exit status 2.
     Decode(tools::DecodeArgs),
     /// Read one message as JSON on stdin, write it as CDR on stdout.
+    ///
+    /// The JSON is `decode`'s form: every field named, no others. JSON that is not the
+    /// message (a missing or unknown field, a wrong type) is exit status 2.
     Encode(tools::EncodeArgs),
     /// Print the rmw_zenoh data key expression of a topic.
     Key(tools::KeyArgs),
     /// Print a live topic as JSON lines.
+    ///
+    /// One line per message: {"topic", "type", "sequence_number", "source_timestamp_ns",
+    /// "message"}, the type learnt from each sample's key (or fixed with --type), the
+    /// sequence number and source timestamp from its rmw_zenoh attachment. A
+    /// sensor_msgs/msg/Image's `data` prints as its length in bytes unless --full, so that
+    /// lines stay readable; NaN and infinities print as null. Bad samples (an unknown type,
+    /// a missing attachment, a payload that is not the type) are counted and reported on
+    /// stderr. Exits after --count messages or --timeout-s seconds (exit status 1 if nothing
+    /// arrived by then), or at SIGINT/SIGTERM.
     Echo(tools::EchoArgs),
     /// A stand-in ROS 2 depth camera driver: renders the simulator's camera and publishes
     /// sensor_msgs/Image and CameraInfo (and a mono8 image for marker detection).

@@ -3,6 +3,8 @@
 //! (`scripts/ros2-golden.py`). Each payload decodes, re-encodes to the same bytes, matches the
 //! JSON it was made from, and each hash is the one rosbags computes.
 
+#![allow(clippy::unwrap_used)] // test helpers: a failure is a failed test
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 

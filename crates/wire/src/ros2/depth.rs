@@ -108,7 +108,7 @@ pub fn depth_from_ros(image: &Image) -> Result<DepthImage, ImageError> {
                     f32::from_le_bytes(b)
                 };
                 let mm = f64::from(metres) / MM_PER_UNIT;
-                if mm.is_finite() && mm >= 0.5 && mm < 65535.5 {
+                if mm.is_finite() && (0.5..65535.5).contains(&mm) {
                     mm.round() as u16
                 } else {
                     0
