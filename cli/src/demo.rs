@@ -5,6 +5,15 @@
 //! planner service, each as its own process, joined over loopback TCP with no multicast.
 //! It prints a live status line from what it hears on the wire, and at the end the sim
 //! node's ground-truth metrics and the latencies it measured (median and p99).
+//!
+//! With `--ros2` the simulator also plays the ROS 2 side, on rmw_zenoh's keys on the same
+//! router: one stand-in depth camera driver per camera (`sightline ros2 sim-camera`,
+//! sensor_msgs/Image + CameraInfo, and a mono8 image for the wrist camera's marker detection)
+//! and a stand-in ros2_control (`sightline ros2 sim-controller`: /joint_states out,
+//! JointTrajectory in). The edge cameras read those topics (`--source ros2`) and the bridge
+//! drives the stand-in controller (`--backend ros2`); the sim node and the planner are the
+//! native demo's. The arm the cameras render and the sim node scores is then the
+//! controller's, as the bridge reads it back from /joint_states.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -19,7 +28,8 @@ use sightline_eval::quantile;
 use sightline_schemas::{BridgeMode, JointCommand, JointState, Keys, PlannerStatus, WireMessage};
 use sightline_sim::{Case, ScenarioFile};
 
-use sightline_transport::{Mode, ZenohArgs, now_ns};
+use sightline_transport::{Mode, ZenohArgs, now_ns, ros2};
+use sightline_wire::ros2::MessageType;
 
 use crate::exit::CliError;
 
@@ -47,9 +57,18 @@ pub struct Args {
     #[arg(long, default_value = "clock")]
     trigger: String,
     /// How the wrist camera finds the target: `geometric` (decided from the simulator's
-    /// geometry) or `rendered` (the AprilTag detector on the camera's rendered image).
-    #[arg(long, default_value = "geometric")]
-    detection: String,
+    /// geometry) or `rendered` (the AprilTag detector on the camera's rendered image)
+    /// [default: geometric; with --ros2 rendered, the only one a ROS 2 image allows].
+    #[arg(long)]
+    detection: Option<String>,
+    /// The ROS 2 path: the simulator plays a ROS 2 depth camera driver per camera and
+    /// ros2_control on rmw_zenoh keys; the edge cameras read it (`--source ros2`) and the
+    /// bridge drives it (`--backend ros2`).
+    #[arg(long)]
+    ros2: bool,
+    /// The ROS 2 domain (ROS_DOMAIN_ID) of the --ros2 path.
+    #[arg(long, value_name = "N", default_value_t = 0, requires = "ros2")]
+    ros_domain: u32,
     /// Keep every process's log in this folder [default: a fresh temporary folder].
     #[arg(long, value_name = "DIR")]
     logs: Option<PathBuf>,
@@ -61,6 +80,48 @@ pub struct Args {
 
 /// The service binaries the demo starts, beside `sightline` itself.
 const SERVICES: [&str; 3] = ["robot-bridge", "edge-camera", "planner-service"];
+
+/// What the --ros2 path needs of a service binary beyond its presence: a flag its `--help`
+/// lists (a binary built before the ROS 2 source and backend lacks it).
+const ROS2_FLAGS: [(&str, &str); 2] = [
+    ("robot-bridge", "--trajectory-topic"),
+    ("edge-camera", "--depth-topic"),
+];
+
+/// The ROS 2 topics of one camera on the --ros2 path: the stand-in driver publishes them and
+/// the edge camera reads them.
+struct CameraTopics {
+    depth: String,
+    info: String,
+    /// The mono8 image the wrist camera's AprilTag detector reads; none for the external
+    /// camera, which detects no markers in the native demo either.
+    image: Option<String>,
+}
+
+impl CameraTopics {
+    /// The stand-in driver's default topics (`sightline ros2 sim-camera`).
+    fn of(camera: &str) -> Self {
+        Self {
+            depth: format!("/{camera}/depth/image_raw"),
+            info: format!("/{camera}/depth/camera_info"),
+            image: (camera == "wrist").then(|| format!("/{camera}/color/image_raw")),
+        }
+    }
+
+    /// The topic flags, as both the stand-in and the edge camera take them.
+    fn flags(&self) -> Vec<String> {
+        let mut v = vec![
+            "--depth-topic".to_owned(),
+            self.depth.clone(),
+            "--info-topic".into(),
+            self.info.clone(),
+        ];
+        if let Some(image) = &self.image {
+            v.extend(["--image-topic".to_owned(), image.clone()]);
+        }
+        v
+    }
+}
 
 fn free_port() -> Result<u16, CliError> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0")
@@ -84,27 +145,49 @@ fn binary_dir() -> Result<PathBuf, CliError> {
         .ok_or_else(|| CliError::failure(anyhow!("{} has no parent folder", exe.display())))
 }
 
-/// Makes sure the service binaries exist beside `sightline`: under `cargo run` it builds
-/// them with the same profile; otherwise it says how.
-fn ensure_services(dir: &Path) -> Result<(), CliError> {
-    let missing: Vec<&str> = SERVICES
+/// Whether `program --help` lists `flag` (false if it does not run).
+fn lists_flag(program: &Path, flag: &str) -> bool {
+    Command::new(program)
+        .arg("--help")
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .output()
+        .is_ok_and(|out| String::from_utf8_lossy(&out.stdout).contains(flag))
+}
+
+/// Makes sure the service binaries exist beside `sightline` and, for the --ros2 path, that
+/// they have the ROS 2 source and backend: under `cargo run` it builds them with the same
+/// profile; otherwise it says how.
+fn ensure_services(dir: &Path, ros2: bool) -> Result<(), CliError> {
+    let mut missing: Vec<String> = SERVICES
         .iter()
         .copied()
         .filter(|name| !dir.join(name).is_file())
+        .map(str::to_owned)
         .collect();
+    if ros2 {
+        missing.extend(
+            ROS2_FLAGS
+                .iter()
+                .filter(|(name, flag)| {
+                    dir.join(name).is_file() && !lists_flag(&dir.join(name), flag)
+                })
+                .map(|(name, flag)| format!("{name} (built before {flag})")),
+        );
+    }
     if missing.is_empty() {
         return Ok(());
     }
     let release = dir.file_name().is_some_and(|n| n == "release");
     let Ok(cargo) = std::env::var("CARGO") else {
         return Err(CliError::usage(anyhow!(
-            "{} not found beside {}; build them first: cargo build {}--bins -p robot-bridge -p edge-camera -p planner-service",
+            "{} missing or out of date in {}; build them first: cargo build {}--bins -p robot-bridge -p edge-camera -p planner-service",
             missing.join(", "),
             dir.display(),
             if release { "--release " } else { "" }
         )));
     };
-    println!("demo: building {} (first run only)", missing.join(", "));
+    println!("demo: building {}", missing.join(", "));
     let mut build = Command::new(cargo);
     build.args([
         "build",
@@ -210,6 +293,10 @@ struct Observed {
     frame_age_ms: Vec<f64>,
     step_ms: Vec<f64>,
     commands: u64,
+    /// Samples on the --ros2 path's /joint_states (the stand-in controller's).
+    ros_joint_states: u64,
+    /// Samples on its trajectory topic (the bridge's).
+    ros_trajectories: u64,
 }
 
 fn stats_line(name: &str, values: &[f64]) -> String {
@@ -246,8 +333,25 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .map(|q| format!("{q}"))
         .collect::<Vec<_>>()
         .join(",");
+    // Marker detection: a ROS 2 camera gives images, not the simulator's geometry.
+    let rendered = match (args.detection.as_deref(), args.ros2) {
+        (None | Some("geometric"), false) => false,
+        (None | Some("rendered"), true) | (Some("rendered"), false) => true,
+        (Some("geometric"), true) => {
+            return Err(CliError::usage(anyhow!(
+                "--detection geometric needs the simulator's geometry, which a ROS 2 camera \
+                 does not carry; --ros2 detects the target with the AprilTag detector on the \
+                 stand-in driver's image (--detection rendered)"
+            )));
+        }
+        (Some(other), _) => {
+            return Err(CliError::usage(anyhow!(
+                "--detection {other:?}: expected geometric or rendered"
+            )));
+        }
+    };
     let dir = binary_dir()?;
-    ensure_services(&dir)?;
+    ensure_services(&dir, args.ros2)?;
     let logs = match &args.logs {
         Some(dir) => dir.clone(),
         None => std::env::temp_dir().join(format!("sightline-demo-{}", std::process::id())),
@@ -277,24 +381,23 @@ pub fn run(args: Args) -> Result<(), CliError> {
         )));
     }
     let planner_settings = logs.join("planner.toml");
-    std::fs::write(&planner_settings, format!("trigger = {:?}\n", args.trigger))
+    let mut planner_toml = format!("trigger = {:?}\n", args.trigger);
+    if args.ros2 {
+        // Its camera goal and target (PoseStamped) on the run's ROS 2 domain.
+        planner_toml += &format!("[ros2]\ndomain = {}\n", args.ros_domain);
+    }
+    std::fs::write(&planner_settings, planner_toml)
         .with_context(|| format!("writing {}", planner_settings.display()))
         .map_err(CliError::failure)?;
     let planner_settings = planner_settings.display().to_string();
-    let wrist_settings = match args.detection.as_str() {
-        "geometric" => None,
-        "rendered" => {
-            let path = logs.join("edge-camera-wrist.toml");
-            std::fs::write(&path, "[source.sim]\nmarkers = \"rendered\"\n")
-                .with_context(|| format!("writing {}", path.display()))
-                .map_err(CliError::failure)?;
-            Some(path.display().to_string())
-        }
-        other => {
-            return Err(CliError::usage(anyhow!(
-                "--detection {other:?}: expected geometric or rendered"
-            )));
-        }
+    let wrist_settings = if rendered && !args.ros2 {
+        let path = logs.join("edge-camera-wrist.toml");
+        std::fs::write(&path, "[source.sim]\nmarkers = \"rendered\"\n")
+            .with_context(|| format!("writing {}", path.display()))
+            .map_err(CliError::failure)?;
+        Some(path.display().to_string())
+    } else {
+        None
     };
     println!(
         "demo: case {} seed {} for {:.0} s, U = {}, cameras {}x{}; logs in {}",
@@ -306,6 +409,14 @@ pub fn run(args: Args) -> Result<(), CliError> {
         height,
         logs.display()
     );
+    if args.ros2 {
+        println!(
+            "demo: ROS 2 on rmw_zenoh keys, domain {}: sightline ros2 sim-camera (x2) -> \
+             edge-camera --source ros2, robot-bridge --backend ros2 <-> sightline ros2 \
+             sim-controller",
+            args.ros_domain
+        );
+    }
 
     // The demo's own session is the run's Zenoh router: it is up before any child starts,
     // every child connects to it, and it observes the run.
@@ -359,22 +470,67 @@ pub fn run(args: Args) -> Result<(), CliError> {
         ],
         &logs,
     )?);
-    processes.push(Process::spawn(
-        "robot-bridge",
-        &dir.join("robot-bridge"),
-        &spoke(&["--initial-joints", &initial_joints]),
-        &logs,
-    )?);
+    let domain = args.ros_domain.to_string();
+    if args.ros2 {
+        // The stand-in ros2_control holds the arm where the scenario starts it; the bridge
+        // reads it from /joint_states.
+        let mut controller_args = vec!["ros2".to_owned(), "sim-controller".into()];
+        controller_args.extend(spoke(&[
+            "--ros-domain",
+            &domain,
+            "--initial-joints",
+            &initial_joints,
+        ]));
+        processes.push(Process::spawn(
+            "sim-controller",
+            &sightline,
+            &controller_args,
+            &logs,
+        )?);
+        processes.push(Process::spawn(
+            "robot-bridge",
+            &dir.join("robot-bridge"),
+            &spoke(&["--backend", "ros2", "--ros-domain", &domain]),
+            &logs,
+        )?);
+    } else {
+        processes.push(Process::spawn(
+            "robot-bridge",
+            &dir.join("robot-bridge"),
+            &spoke(&["--initial-joints", &initial_joints]),
+            &logs,
+        )?);
+    }
     for camera in ["wrist", "external"] {
-        let name = if camera == "wrist" {
-            "edge-camera-wrist"
+        let (name, driver) = if camera == "wrist" {
+            ("edge-camera-wrist", "sim-camera-wrist")
         } else {
-            "edge-camera-external"
+            ("edge-camera-external", "sim-camera-external")
         };
-        let mut flags = vec!["--camera-id", camera, "--scenario", &scenario_arg];
-        if let (Some(path), "wrist") = (&wrist_settings, camera) {
-            flags.extend(["--settings", path.as_str()]);
+        let mut flags: Vec<String> = ["--camera-id", camera, "--scenario", &scenario_arg]
+            .map(str::to_owned)
+            .to_vec();
+        if args.ros2 {
+            let topics = CameraTopics::of(camera);
+            let mut driver_flags = flags.clone();
+            driver_flags.extend(["--ros-domain".to_owned(), domain.clone()]);
+            driver_flags.extend(topics.flags());
+            if topics.image.is_none() {
+                driver_flags.push("--no-image".into());
+            }
+            let driver_flags: Vec<&str> = driver_flags.iter().map(String::as_str).collect();
+            // `sightline ros2 sim-camera` takes its flags after the subcommand.
+            let mut driver_args = vec!["ros2".to_owned(), "sim-camera".into()];
+            driver_args.extend(spoke(&driver_flags));
+            processes.push(Process::spawn(driver, &sightline, &driver_args, &logs)?);
+            flags.extend(["--source".to_owned(), "ros2".into()]);
+            flags.extend(["--ros-domain".to_owned(), domain.clone()]);
+            flags.extend(topics.flags());
         }
+        if let (Some(path), "wrist") = (&wrist_settings, camera) {
+            flags.extend(["--settings".to_owned(), path.clone()]);
+        }
+        let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
         processes.push(Process::spawn(
             name,
             &dir.join("edge-camera"),
@@ -455,6 +611,36 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     .map_err(|e| anyhow!("{e}"))?
             };
             anyhow::Ok((state, status, commands))
+        })
+        .map_err(CliError::failure)?;
+    // On the --ros2 path, the ROS 2 side's traffic, counted by its rmw_zenoh data keys.
+    let ros_topics = [
+        ("/joint_states", MessageType::JointState),
+        (
+            "/joint_trajectory_controller/joint_trajectory",
+            MessageType::JointTrajectory,
+        ),
+    ];
+    let _ros_subscribers = runtime
+        .block_on(async {
+            let mut subscribers = Vec::new();
+            for (topic, ty) in ros_topics.into_iter().filter(|_| args.ros2) {
+                let observed = observed.clone();
+                let subscriber = session
+                    .declare_subscriber(ros2::topic_key(args.ros_domain, topic, ty))
+                    .callback(move |_| {
+                        if let Ok(mut o) = observed.lock() {
+                            match ty {
+                                MessageType::JointState => o.ros_joint_states += 1,
+                                _ => o.ros_trajectories += 1,
+                            }
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow!("{e}"))?;
+                subscribers.push(subscriber);
+            }
+            anyhow::Ok(subscribers)
         })
         .map_err(CliError::failure)?;
 
@@ -538,6 +724,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         process.stop(Duration::from_secs(5));
     }
     drop(_subscribers);
+    drop(_ros_subscribers);
     let _ = runtime.block_on(async { session.close().await });
 
     // The sim node's report: its ground-truth metrics.
@@ -555,6 +742,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
         "  {} joint states, {} planner steps, {} commands; IK ok on {} of {} steps it ran",
         o.joint_states, o.statuses, o.commands, o.ik_ok, o.ik_ran
     );
+    if args.ros2 {
+        println!(
+            "  ROS 2 domain {}: {} /joint_states (sim-controller), {} trajectories (robot-bridge)",
+            args.ros_domain, o.ros_joint_states, o.ros_trajectories
+        );
+    }
     println!(
         "{}",
         stats_line("planner step (start to command)", &o.step_ms)

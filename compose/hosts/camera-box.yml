@@ -3,6 +3,8 @@
 # router at SIGHTLINE_WORKSTATION_ENDPOINT. See compose/README.md.
 #   SIGHTLINE_WORKSTATION_ENDPOINT=tcp/192.168.1.20:7447 \
 #     docker-compose -p sightline-cameras -f compose/hosts/camera-box.yml up -d
+# The ROS 2 variables of docker-compose.yml apply here too (SIGHTLINE_CAMERA_SOURCE,
+# ROS_DOMAIN_ID, SIGHTLINE_{WRIST,EXTERNAL}_{DEPTH,INFO,IMAGE}_TOPIC).
 version: "2.4"
 
 x-logging: &logging
@@ -46,7 +48,11 @@ services:
               "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
               "--prefix", "${SIGHTLINE_PREFIX:-sightline}",
               "--camera-id", "wrist", "--settings", "/config/camera.toml",
-              "--scenario", "/config/scenario.toml"]
+              "--scenario", "/config/scenario.toml",
+              "--source", "${SIGHTLINE_CAMERA_SOURCE:-sim}", "--ros-domain", "${ROS_DOMAIN_ID:-0}",
+              "--depth-topic", "${SIGHTLINE_WRIST_DEPTH_TOPIC:-/wrist/depth/image_raw}",
+              "--info-topic", "${SIGHTLINE_WRIST_INFO_TOPIC:-/wrist/depth/camera_info}",
+              "--image-topic", "${SIGHTLINE_WRIST_IMAGE_TOPIC:-/wrist/color/image_raw}"]
     volumes:
       - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
       - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro
@@ -67,7 +73,11 @@ services:
               "-e", "${SIGHTLINE_WORKSTATION_ENDPOINT:?the workstation's router}",
               "--prefix", "${SIGHTLINE_PREFIX:-sightline}",
               "--camera-id", "external", "--settings", "/config/camera.toml",
-              "--scenario", "/config/scenario.toml"]
+              "--scenario", "/config/scenario.toml",
+              "--source", "${SIGHTLINE_CAMERA_SOURCE:-sim}", "--ros-domain", "${ROS_DOMAIN_ID:-0}",
+              "--depth-topic", "${SIGHTLINE_EXTERNAL_DEPTH_TOPIC:-/external/depth/image_raw}",
+              "--info-topic", "${SIGHTLINE_EXTERNAL_INFO_TOPIC:-/external/depth/camera_info}",
+              "--image-topic", "${SIGHTLINE_EXTERNAL_IMAGE_TOPIC:-}"]
     volumes:
       - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
       - ${SIGHTLINE_SCENARIO:-../../scenarios/paper.toml}:/config/scenario.toml:ro

@@ -3,6 +3,8 @@
 # See compose/README.md.
 #   SIGHTLINE_WORKSTATION_ENDPOINT=tcp/192.168.1.20:7447 \
 #     docker-compose -p sightline-robot -f compose/hosts/robot-pc.yml up -d
+# The ROS 2 variables of docker-compose.yml apply here too (SIGHTLINE_BRIDGE_BACKEND,
+# ROS_DOMAIN_ID, SIGHTLINE_JOINT_STATES_TOPIC, SIGHTLINE_TRAJECTORY_TOPIC).
 version: "2.4"
 
 x-logging: &logging
@@ -31,7 +33,10 @@ services:
   robot-bridge:
     image: sightline/robot-bridge:${SIGHTLINE_TAG:-latest}
     command: ["-c", "/config/zenoh/bridge.json5", "-m", "client", "-e", "tcp/robot-router:7447",
-              "--prefix", "${SIGHTLINE_PREFIX:-sightline}", "--settings", "/config/bridge.toml"]
+              "--prefix", "${SIGHTLINE_PREFIX:-sightline}", "--settings", "/config/bridge.toml",
+              "--backend", "${SIGHTLINE_BRIDGE_BACKEND:-simulated}", "--ros-domain", "${ROS_DOMAIN_ID:-0}",
+              "--joint-states-topic", "${SIGHTLINE_JOINT_STATES_TOPIC:-/joint_states}",
+              "--trajectory-topic", "${SIGHTLINE_TRAJECTORY_TOPIC:-/joint_trajectory_controller/joint_trajectory}"]
     volumes:
       - ${SIGHTLINE_ZENOH_CONFIG:-../config/zenoh}:/config/zenoh:ro
       - ../config/bridge.toml:/config/bridge.toml:ro
