@@ -156,7 +156,8 @@ services:
     image: sightline/planner:${SIGHTLINE_TAG:-latest}
     command: ["-c", "/config/zenoh/planner.json5", "-m", "client", "-e", "tcp/router:7447",
               "--prefix", "${SIGHTLINE_PREFIX:-sightline}",
-              "--settings", "/config/planner.toml", "--u", "${SIGHTLINE_PLANNER_U:-all}"]
+              "--settings", "/config/planner.toml", "--u", "${SIGHTLINE_PLANNER_U:-all}",
+              "--ros-domain", "${ROS_DOMAIN_ID:-0}"]
     volumes:
       - ${SIGHTLINE_ZENOH_CONFIG:-./config/zenoh}:/config/zenoh:ro
       - ./config/planner.toml:/config/planner.toml:ro

@@ -70,6 +70,9 @@ pub struct Args {
     /// Exit after this many seconds (for tests and the demo).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Override the settings' ROS 2 domain (`[ros2] domain`) of the PoseStamped outputs.
+    #[arg(long)]
+    pub ros_domain: Option<u32>,
 }
 
 /// Why the service stopped with an error; the binary maps these to exit statuses.
@@ -141,6 +144,15 @@ pub fn settings_from(args: &Args) -> Result<Settings, ServiceError> {
                 reason: e.to_string(),
             })?;
     table.extend(flags);
+    if let Some(domain) = args.ros_domain {
+        // One key of the [ros2] table, the rest of it kept from the file.
+        let ros2 = table
+            .entry("ros2")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if let toml::Value::Table(ros2) = ros2 {
+            ros2.insert("domain".into(), toml::Value::Integer(i64::from(domain)));
+        }
+    }
     Ok(Settings::from_overlay(&table.to_string(), &name)?)
 }
 

@@ -107,7 +107,16 @@ async fn the_camera_goal_and_the_target_reach_ros2_as_pose_stamped() {
 
     let dir = scratch();
     let settings = dir.join("ros2.toml");
-    std::fs::write(&settings, format!("[ros2]\ndomain = {domain}\n")).unwrap();
+    // The file names another domain: `--ros-domain` overrides that one key and keeps the rest
+    // of the table.
+    std::fs::write(
+        &settings,
+        format!(
+            "[ros2]\ndomain = {}\ncamera_goal_topic = \"/sightline/camera_goal\"\n",
+            domain + 1
+        ),
+    )
+    .unwrap();
     let log = dir.join("planner.log");
     let child = Command::new(env!("CARGO_BIN_EXE_planner-service"))
         .args(["-m", "peer", "-e", &endpoint, "-l", "tcp/127.0.0.1:0"])
@@ -118,6 +127,8 @@ async fn the_camera_goal_and_the_target_reach_ros2_as_pose_stamped() {
             "track_occl",
             "--duration-s",
             "60",
+            "--ros-domain",
+            &domain.to_string(),
         ])
         .arg("-s")
         .arg(&settings)
