@@ -11,7 +11,6 @@ use std::time::Duration;
 use anyhow::{Context, anyhow};
 use clap::Args;
 use serde::Serialize;
-use serde::de::DeserializeOwned;
 use serde_json::Value;
 use sightline_transport::process::shutdown_signal;
 use sightline_transport::ros2::{
@@ -19,7 +18,7 @@ use sightline_transport::ros2::{
 };
 use sightline_transport::zenoh::sample::Sample;
 use sightline_transport::{DefaultEndpoints, ZenohArgs};
-use sightline_wire::ros2::{MessageType, cdr, msg};
+use sightline_wire::ros2::{MessageType, RosMessage, TypeVisitor, cdr, msg};
 
 use crate::exit::CliError;
 
@@ -126,9 +125,18 @@ fn write_json<T: Serialize>(message: &T, style: Style) -> Result<String, String>
     text.map_err(|e| format!("writing JSON: {e}"))
 }
 
-fn typed<T: DeserializeOwned + Serialize>(payload: &[u8], style: Style) -> Result<String, String> {
-    let message: T = cdr::decode(payload).map_err(|e| e.to_string())?;
-    write_json(&message, style)
+/// Decodes a payload of the visited type and writes it as JSON text.
+struct TypedJson<'a> {
+    payload: &'a [u8],
+    style: Style,
+}
+
+impl TypeVisitor for TypedJson<'_> {
+    type Output = Result<String, String>;
+    fn visit<T: RosMessage>(self) -> Self::Output {
+        let message: T = cdr::decode(self.payload).map_err(|e| e.to_string())?;
+        write_json(&message, self.style)
+    }
 }
 
 /// A CDR payload of `ty` as JSON text, written from the typed message so that its fields
@@ -149,19 +157,7 @@ fn cdr_to_json_text(ty: MessageType, payload: &[u8], style: Style) -> Result<Str
             };
             write_json(&summary, style)
         }
-        MessageType::Time => typed::<msg::Time>(payload, style),
-        MessageType::Duration => typed::<msg::Duration>(payload, style),
-        MessageType::Header => typed::<msg::Header>(payload, style),
-        MessageType::Image => typed::<msg::Image>(payload, style),
-        MessageType::RegionOfInterest => typed::<msg::RegionOfInterest>(payload, style),
-        MessageType::CameraInfo => typed::<msg::CameraInfo>(payload, style),
-        MessageType::JointState => typed::<msg::JointState>(payload, style),
-        MessageType::JointTrajectoryPoint => typed::<msg::JointTrajectoryPoint>(payload, style),
-        MessageType::JointTrajectory => typed::<msg::JointTrajectory>(payload, style),
-        MessageType::Point => typed::<msg::Point>(payload, style),
-        MessageType::Quaternion => typed::<msg::Quaternion>(payload, style),
-        MessageType::Pose => typed::<msg::Pose>(payload, style),
-        MessageType::PoseStamped => typed::<msg::PoseStamped>(payload, style),
+        _ => ty.visit(TypedJson { payload, style }),
     }
 }
 

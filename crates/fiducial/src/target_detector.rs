@@ -66,6 +66,34 @@ impl TargetDetector {
         &self.config
     }
 
+    /// Runs `f` with this thread's detector for `config`, built on first use and kept for
+    /// the thread (the C detector may not move between threads; building one costs tens of
+    /// milliseconds for its quick-decode table). A thread sees few configurations (one per
+    /// camera size): it keeps the last eight.
+    pub fn with_thread_local<T>(
+        config: &TargetDetectorConfig,
+        f: impl FnOnce(&mut TargetDetector) -> T,
+    ) -> Result<T, FiducialError> {
+        thread_local! {
+            static DETECTORS: std::cell::RefCell<Vec<TargetDetector>> =
+                const { std::cell::RefCell::new(Vec::new()) };
+        }
+        DETECTORS.with(|cell| {
+            let mut detectors = cell.borrow_mut();
+            let index = match detectors.iter().position(|d| d.config() == config) {
+                Some(index) => index,
+                None => {
+                    if detectors.len() >= 8 {
+                        detectors.remove(0);
+                    }
+                    detectors.push(TargetDetector::new(config.clone())?);
+                    detectors.len() - 1
+                }
+            };
+            Ok(f(&mut detectors[index]))
+        })
+    }
+
     /// Detects the tags, estimates each layout tag's pose and the fused target pose.
     /// `prior_camera_from_target` (e.g. the planner's prediction) breaks planar ties.
     pub fn detect(

@@ -18,7 +18,6 @@
 //! so a detector is kept per thread (built on first use, for each configuration) and the
 //! [`RenderedDetector`] itself holds only plain data.
 
-use std::cell::RefCell;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
@@ -70,33 +69,6 @@ pub struct RenderedDetector {
     timings: RenderedTimings,
 }
 
-thread_local! {
-    /// This thread's AprilTag detectors, one per configuration in use.
-    static DETECTORS: RefCell<Vec<TargetDetector>> = const { RefCell::new(Vec::new()) };
-}
-
-/// Runs `f` with this thread's detector for `config`, building it on first use.
-fn with_detector<T>(
-    config: &TargetDetectorConfig,
-    f: impl FnOnce(&mut TargetDetector) -> T,
-) -> Result<T, FiducialError> {
-    DETECTORS.with(|cell| {
-        let mut detectors = cell.borrow_mut();
-        let index = match detectors.iter().position(|d| d.config() == config) {
-            Some(index) => index,
-            None => {
-                // A thread sees few configurations (one per camera size); keep a handful.
-                if detectors.len() >= 8 {
-                    detectors.remove(0);
-                }
-                detectors.push(TargetDetector::new(config.clone())?);
-                detectors.len() - 1
-            }
-        };
-        Ok(f(&mut detectors[index]))
-    })
-}
-
 /// The fiducial crate's intrinsics for the renderer's.
 pub fn fiducial_intrinsics(k: &Intrinsics) -> Result<CameraIntrinsics, FiducialError> {
     CameraIntrinsics::new(k.fx, k.fy, k.cx, k.cy, k.width, k.height)
@@ -134,7 +106,7 @@ impl RenderedDetector {
             detector: spec.detector.clone(),
             pose: spec.pose.clone(),
         };
-        with_detector(&probe, |_| ())?;
+        TargetDetector::with_thread_local(&probe, |_| ())?;
         Ok(Self {
             spec: spec.clone(),
             layout,
@@ -350,7 +322,8 @@ impl RenderedDetector {
         let Some(image) = self.image.as_ref() else {
             return self.fail("no image".to_owned());
         };
-        let observed = with_detector(&config, |d| d.detect(image, prior.as_ref()));
+        let observed =
+            TargetDetector::with_thread_local(&config, |d| d.detect(image, prior.as_ref()));
         self.timings = RenderedTimings {
             image_us: (drawn_at - started).as_secs_f64() * 1e6,
             detector_us: drawn_at.elapsed().as_secs_f64() * 1e6,

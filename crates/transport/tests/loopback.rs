@@ -4,29 +4,14 @@
 use std::time::Duration;
 
 use sightline_schemas::{JointCommand, Keys, WireMessage, golden};
-use sightline_transport::{DefaultEndpoints, ZenohArgs, command_publisher};
+use sightline_transport::command_publisher;
 
-fn free_endpoint() -> String {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("a free loopback port");
-    let port = listener.local_addr().expect("a bound address").port();
-    format!("tcp/127.0.0.1:{port}")
-}
+mod common;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_command_crosses_between_two_sessions() {
-    let endpoint = free_endpoint();
-    let (hub, spoke) = ZenohArgs::hub_and_spoke(&endpoint);
-    // A timeout on each wait (a session opens and a sample crosses loopback in well under
-    // a second); 10 s means Zenoh is stuck.
-    let wait = Duration::from_secs(10);
-    let a = tokio::time::timeout(wait, hub.open(&DefaultEndpoints::default()))
-        .await
-        .unwrap()
-        .unwrap();
-    let b = tokio::time::timeout(wait, spoke.open(&DefaultEndpoints::default()))
-        .await
-        .unwrap()
-        .unwrap();
+    let (a, b) = common::loopback_pair().await;
+    let wait = common::WAIT;
     let keys = Keys::new("test/transport").unwrap();
     let key = keys.robot_command("iiwa").unwrap();
     let subscriber = a.declare_subscriber(key.clone()).await.unwrap();

@@ -9,30 +9,16 @@ use std::time::Duration;
 use sightline_transport::ros2::{
     Qos, Received, Ros2Node, Ros2Settings, SampleError, graph, topic_key,
 };
-use sightline_transport::{DefaultEndpoints, ZenohArgs};
 use sightline_wire::ros2::{MessageType, msg};
 
-fn free_endpoint() -> String {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("a free loopback port");
-    let port = listener.local_addr().expect("a bound address").port();
-    format!("tcp/127.0.0.1:{port}")
-}
+mod common;
 
 type Log = Arc<Mutex<Vec<Result<Received<msg::JointState>, SampleError>>>>;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_joint_state_crosses_with_its_attachment_and_the_graph_shows_both_nodes() {
-    let endpoint = free_endpoint();
-    let (hub, spoke) = ZenohArgs::hub_and_spoke(&endpoint);
-    let wait = Duration::from_secs(10);
-    let a = tokio::time::timeout(wait, hub.open(&DefaultEndpoints::default()))
-        .await
-        .unwrap()
-        .unwrap();
-    let b = tokio::time::timeout(wait, spoke.open(&DefaultEndpoints::default()))
-        .await
-        .unwrap()
-        .unwrap();
+    let (a, b) = common::loopback_pair().await;
+    let wait = common::WAIT;
     let settings = Ros2Settings {
         domain: 7,
         ..Ros2Settings::default()

@@ -20,7 +20,6 @@
 //! with [`Skip::NoCameraInfo`]; a depth topic silent for `silent_after_ms` is reported
 //! ([`Skip::DepthSilent`]) and the camera keeps running.
 
-use std::cell::RefCell;
 use std::path::Path;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -659,32 +658,6 @@ fn checked_info(info: &msg::CameraInfo) -> Result<InfoHeld, ImageError> {
     })
 }
 
-thread_local! {
-    /// This thread's AprilTag detector (the C detector may not move between threads, and
-    /// the capture loop runs on one), rebuilt when the configuration changes.
-    static DETECTOR: RefCell<Option<TargetDetector>> = const { RefCell::new(None) };
-}
-
-/// Runs `f` with this thread's detector for `config`, building it when missing or
-/// configured otherwise.
-fn with_detector<T>(
-    config: &TargetDetectorConfig,
-    f: impl FnOnce(&mut TargetDetector) -> T,
-) -> Result<T, FiducialError> {
-    DETECTOR.with(|cell| {
-        let mut slot = cell.borrow_mut();
-        let detector = match slot.take() {
-            Some(detector) if detector.config() == config => slot.insert(detector),
-            stale => {
-                // Its quick-decode table is large: gone before the next is built.
-                drop(stale);
-                slot.insert(TargetDetector::new(config.clone())?)
-            }
-        };
-        Ok(f(detector))
-    })
-}
-
 fn finite_pose(pose: &Isometry3<f64>) -> bool {
     pose.translation
         .vector
@@ -930,7 +903,7 @@ impl Ros2Source {
         let stamp_ns = image.stamp_ns;
         let observed = config.and_then(|config| {
             let grey = GrayImage::from_pixels(image.width, image.height, image.grey)?;
-            with_detector(&config, |d| d.detect(&grey, prior.as_ref()))?
+            TargetDetector::with_thread_local(&config, |d| d.detect(&grey, prior.as_ref()))?
         });
         match observed {
             Ok(observation) => {

@@ -13,4 +13,4 @@ pub mod types;
 pub mod depth;
 
 pub use cdr::{CdrError, decode, encode, encode_into};
-pub use types::{JsonError, MessageType, RosMessage, UnknownType};
+pub use types::{JsonError, MessageType, RosMessage, TypeVisitor, UnknownType};

@@ -294,55 +294,57 @@ impl MessageType {
         &hashes[index]
     }
 
+    /// Runs `visitor` with this type as a Rust type: the one place that turns a run-time
+    /// type into a static one.
+    pub fn visit<V: TypeVisitor>(self, visitor: V) -> V::Output {
+        match self {
+            MessageType::Time => visitor.visit::<msg::Time>(),
+            MessageType::Duration => visitor.visit::<msg::Duration>(),
+            MessageType::Header => visitor.visit::<msg::Header>(),
+            MessageType::Image => visitor.visit::<msg::Image>(),
+            MessageType::RegionOfInterest => visitor.visit::<msg::RegionOfInterest>(),
+            MessageType::CameraInfo => visitor.visit::<msg::CameraInfo>(),
+            MessageType::JointState => visitor.visit::<msg::JointState>(),
+            MessageType::JointTrajectoryPoint => visitor.visit::<msg::JointTrajectoryPoint>(),
+            MessageType::JointTrajectory => visitor.visit::<msg::JointTrajectory>(),
+            MessageType::Point => visitor.visit::<msg::Point>(),
+            MessageType::Quaternion => visitor.visit::<msg::Quaternion>(),
+            MessageType::Pose => visitor.visit::<msg::Pose>(),
+            MessageType::PoseStamped => visitor.visit::<msg::PoseStamped>(),
+        }
+    }
+
     /// A CDR payload of this type as JSON.
     pub fn cdr_to_json(self, payload: &[u8]) -> Result<serde_json::Value, JsonError> {
-        fn go<T: DeserializeOwned + Serialize>(
-            payload: &[u8],
-        ) -> Result<serde_json::Value, JsonError> {
-            let message: T = cdr::decode(payload)?;
-            serde_json::to_value(&message).map_err(JsonError::Json)
+        struct ToJson<'a>(&'a [u8]);
+        impl TypeVisitor for ToJson<'_> {
+            type Output = Result<serde_json::Value, JsonError>;
+            fn visit<T: RosMessage>(self) -> Self::Output {
+                let message: T = cdr::decode(self.0)?;
+                serde_json::to_value(&message).map_err(JsonError::Json)
+            }
         }
-        match self {
-            MessageType::Time => go::<msg::Time>(payload),
-            MessageType::Duration => go::<msg::Duration>(payload),
-            MessageType::Header => go::<msg::Header>(payload),
-            MessageType::Image => go::<msg::Image>(payload),
-            MessageType::RegionOfInterest => go::<msg::RegionOfInterest>(payload),
-            MessageType::CameraInfo => go::<msg::CameraInfo>(payload),
-            MessageType::JointState => go::<msg::JointState>(payload),
-            MessageType::JointTrajectoryPoint => go::<msg::JointTrajectoryPoint>(payload),
-            MessageType::JointTrajectory => go::<msg::JointTrajectory>(payload),
-            MessageType::Point => go::<msg::Point>(payload),
-            MessageType::Quaternion => go::<msg::Quaternion>(payload),
-            MessageType::Pose => go::<msg::Pose>(payload),
-            MessageType::PoseStamped => go::<msg::PoseStamped>(payload),
-        }
+        self.visit(ToJson(payload))
     }
 
     /// JSON of this type (every field named, no others) as a CDR payload.
     pub fn json_to_cdr(self, json: serde_json::Value) -> Result<Vec<u8>, JsonError> {
-        fn go<T: DeserializeOwned + Serialize>(
-            json: serde_json::Value,
-        ) -> Result<Vec<u8>, JsonError> {
-            let message: T = serde_json::from_value(json).map_err(JsonError::Json)?;
-            Ok(cdr::encode(&message))
+        struct ToCdr(serde_json::Value);
+        impl TypeVisitor for ToCdr {
+            type Output = Result<Vec<u8>, JsonError>;
+            fn visit<T: RosMessage>(self) -> Self::Output {
+                let message: T = serde_json::from_value(self.0).map_err(JsonError::Json)?;
+                Ok(cdr::encode(&message))
+            }
         }
-        match self {
-            MessageType::Time => go::<msg::Time>(json),
-            MessageType::Duration => go::<msg::Duration>(json),
-            MessageType::Header => go::<msg::Header>(json),
-            MessageType::Image => go::<msg::Image>(json),
-            MessageType::RegionOfInterest => go::<msg::RegionOfInterest>(json),
-            MessageType::CameraInfo => go::<msg::CameraInfo>(json),
-            MessageType::JointState => go::<msg::JointState>(json),
-            MessageType::JointTrajectoryPoint => go::<msg::JointTrajectoryPoint>(json),
-            MessageType::JointTrajectory => go::<msg::JointTrajectory>(json),
-            MessageType::Point => go::<msg::Point>(json),
-            MessageType::Quaternion => go::<msg::Quaternion>(json),
-            MessageType::Pose => go::<msg::Pose>(json),
-            MessageType::PoseStamped => go::<msg::PoseStamped>(json),
-        }
+        self.visit(ToCdr(json))
     }
+}
+
+/// Work on a message type chosen at run time ([`MessageType::visit`]).
+pub trait TypeVisitor {
+    type Output;
+    fn visit<T: RosMessage>(self) -> Self::Output;
 }
 
 /// A type name Sightline does not speak.
