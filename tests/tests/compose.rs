@@ -385,6 +385,20 @@ impl Project {
             .map_or_else(|| "(none)".into(), |l| l.trim().to_owned())
     }
 
+    /// The simulator's newest status line with its tracking rate. It prints one every 10 s of
+    /// world time from its start, which may come after a 9 s tracking window that began at
+    /// the first command: wait up to 30 s for the first (a timeout, not a measurement).
+    async fn sim_tracking_line(&self) -> String {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let line = self.last_line("sim", "tracking");
+            if line != "(none)" || Instant::now() > deadline {
+                return line;
+            }
+            tokio::time::sleep(Duration::from_millis(500)).await; // polling the logs
+        }
+    }
+
     fn kill(&self, service: &str) -> anyhow::Result<()> {
         docker(&["kill", &self.container(service)?], DOCKER_CLI).map(|_| ())
     }
@@ -811,7 +825,7 @@ async fn one_host_compose_tracks_and_survives_container_faults_body() {
     tokio::time::sleep(Duration::from_secs(3)).await;
     // 6 s at 20 Hz is 120 steps; 50 allows the planner to miss more than half its periods.
     let (seen, steps) = track_window(o, 6.0).await;
-    let sim_line = host.project.last_line("sim", "tracking");
+    let sim_line = host.project.sim_tracking_line().await;
     eprintln!(
         "compose: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {sim_line}",
         100.0 * seen,
@@ -1337,7 +1351,7 @@ async fn three_host_split_tracks_the_target_body() {
     // 5 (83 at 2); the one-host test asks 50.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let (seen, steps) = track_window(&observer, 6.0).await;
-    let sim_line = cameras.last_line("sim", "tracking");
+    let sim_line = cameras.sim_tracking_line().await;
     eprintln!(
         "compose split: tracking: target seen in {:.0}% of {steps} planner steps over 6 s; sim: {sim_line}",
         100.0 * seen,
