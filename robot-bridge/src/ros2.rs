@@ -35,8 +35,8 @@ use std::time::{Duration, Instant};
 
 use sightline_transport::process::Throttle;
 use sightline_transport::ros2::{
-    AttachmentError, Qos, Received, Ros2Error, Ros2Node, Ros2Publisher, Ros2Settings,
-    Ros2Subscriber, SampleError, fully_qualified, topic_key,
+    Qos, Received, Ros2Error, Ros2Node, Ros2Publisher, Ros2Settings, Ros2Subscriber, SampleError,
+    SampleErrorKind, fully_qualified, topic_key,
 };
 use sightline_transport::zenoh::Session;
 use sightline_wire::ros2::RosMessage;
@@ -165,13 +165,10 @@ impl StateDrop {
     }
 
     fn of_sample(e: &SampleError) -> Self {
-        match e {
-            SampleError::Attachment {
-                source: AttachmentError::Missing,
-                ..
-            } => Self::MissingAttachment,
-            SampleError::Attachment { .. } => Self::BadAttachment,
-            SampleError::Payload { .. } => Self::BadCdr,
+        match e.kind() {
+            SampleErrorKind::MissingAttachment => Self::MissingAttachment,
+            SampleErrorKind::BadAttachment => Self::BadAttachment,
+            SampleErrorKind::BadCdr => Self::BadCdr,
         }
     }
 

@@ -33,7 +33,7 @@ use sightline_robot::{
 use sightline_sim::ScenarioFile;
 use sightline_transport::process::{Throttle, shutdown_signal};
 use sightline_transport::ros2::{
-    AttachmentError, Qos, Received, Ros2Node, Ros2Settings, SampleError, fully_qualified,
+    Qos, Received, Ros2Node, Ros2Settings, SampleError, SampleErrorKind, fully_qualified,
 };
 use sightline_transport::{ZenohArgs, now_ns};
 use sightline_wire::ros2::msg::{Header, JointState, JointTrajectory, Time};
@@ -293,13 +293,10 @@ impl Inbox {
     fn take(&mut self, r: Result<Received<JointTrajectory>, SampleError>) {
         let result = match r {
             Err(e) => {
-                let reason = match &e {
-                    SampleError::Attachment {
-                        source: AttachmentError::Missing,
-                        ..
-                    } => Refusal::MissingAttachment,
-                    SampleError::Attachment { .. } => Refusal::BadAttachment,
-                    SampleError::Payload { .. } => Refusal::BadCdr,
+                let reason = match e.kind() {
+                    SampleErrorKind::MissingAttachment => Refusal::MissingAttachment,
+                    SampleErrorKind::BadAttachment => Refusal::BadAttachment,
+                    SampleErrorKind::BadCdr => Refusal::BadCdr,
                 };
                 Err((reason, e.to_string()))
             }

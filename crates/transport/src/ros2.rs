@@ -279,6 +279,30 @@ pub enum SampleError {
     },
 }
 
+/// Which rule a dropped sample broke, for counters by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SampleErrorKind {
+    /// No attachment at all (rmw_zenoh drops such samples).
+    MissingAttachment,
+    /// An attachment that is not rmw_zenoh's 33 bytes.
+    BadAttachment,
+    /// A payload that is not the topic type's CDR.
+    BadCdr,
+}
+
+impl SampleError {
+    pub fn kind(&self) -> SampleErrorKind {
+        match self {
+            SampleError::Attachment {
+                source: AttachmentError::Missing,
+                ..
+            } => SampleErrorKind::MissingAttachment,
+            SampleError::Attachment { .. } => SampleErrorKind::BadAttachment,
+            SampleError::Payload { .. } => SampleErrorKind::BadCdr,
+        }
+    }
+}
+
 /// A received message and what rode with it.
 #[derive(Debug, Clone)]
 pub struct Received<T> {
