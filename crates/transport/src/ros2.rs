@@ -18,8 +18,7 @@
 //! The message types and their CDR are `sightline_wire::ros2`; this module moves them.
 
 use std::marker::PhantomData;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicI64, AtomicU64, AtomicUsize, Ordering};
 
 use sightline_wire::ros2::{CdrError, MessageType, RosMessage, cdr};
 
@@ -448,7 +447,7 @@ impl Ros2Node {
             topic,
             gid: gid_of(&token_key),
             sequence: AtomicI64::new(1),
-            buffer: Mutex::new(Vec::new()),
+            last_len: AtomicUsize::new(64),
             _token: token,
             _type: PhantomData,
         })
@@ -534,8 +533,9 @@ pub struct Ros2Publisher<T> {
     topic: String,
     gid: [u8; 16],
     sequence: AtomicI64,
-    /// The encoding buffer, reused.
-    buffer: Mutex<Vec<u8>>,
+    /// The last payload's size: the next one's allocation, so a large message (an image)
+    /// is encoded without regrowing.
+    last_len: AtomicUsize,
     _token: LivelinessToken,
     _type: PhantomData<fn(&T)>,
 }
@@ -543,11 +543,11 @@ pub struct Ros2Publisher<T> {
 impl<T: RosMessage> Ros2Publisher<T> {
     /// Publishes one message.
     pub async fn publish(&self, message: &T) -> Result<(), Ros2Error> {
-        let payload = {
-            let mut buffer = self.buffer.lock().unwrap_or_else(|e| e.into_inner());
-            cdr::encode_into(message, &mut buffer);
-            buffer.clone()
-        };
+        // The payload moves into Zenoh, so each is its own allocation; a reused buffer would
+        // only add a copy.
+        let mut payload = Vec::with_capacity(self.last_len.load(Ordering::Relaxed));
+        cdr::encode_into(message, &mut payload);
+        self.last_len.store(payload.len(), Ordering::Relaxed);
         self.put(payload).await
     }
 
