@@ -15,10 +15,14 @@ mod eval;
 mod exit;
 mod model_args;
 mod reach;
+mod record;
+mod render;
+mod replay;
 mod robot;
 mod robot_ik;
 mod ros2;
 mod sim_node;
+mod view;
 mod wire;
 
 /// Sightline: keep a moving target in view of an arm-mounted camera, dodging obstacles.
@@ -51,6 +55,15 @@ enum Command {
     /// ROS 2: decode, encode and echo messages, rmw_zenoh keys, and the stand-in camera
     /// driver and ros2_control of the ROS 2 demo.
     Ros2(ros2::Args),
+    /// Record Sightline's Zenoh traffic as MCAP (FlatBuffers channels with their schemas, and
+    /// Foxglove channels for people).
+    Record(record::Args),
+    /// Republish an MCAP recording on Zenoh, or re-run the planner on a lock-step recording.
+    Replay(replay::Args),
+    /// Serve the live system to Foxglove over its WebSocket protocol.
+    View(view::Args),
+    /// Render the simulated scene in colour at one moment of a test, as a PNG.
+    Render(render::Args),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +78,10 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::SimNode(args) => sim_node::run(args),
         Command::Ros2(args) => ros2::run(args),
+        Command::Record(args) => record::run(args),
+        Command::Replay(args) => replay::run(args),
+        Command::View(args) => view::run(args),
+        Command::Render(args) => render::run(args),
     };
     exit::report(result)
 }

@@ -1,0 +1,10 @@
+//! `sightline replay` (being written).
+
+use crate::exit::CliError;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> Result<(), CliError> {
+    Err(CliError::failure(anyhow::anyhow!("sightline replay is not built yet")))
+}
