@@ -76,6 +76,17 @@ pub struct Args {
     /// reachability map, about a minute).
     #[arg(long, default_value_t = 300.0)]
     start_timeout: f64,
+    /// Record the run's Zenoh traffic to this MCAP file (`sightline record`, as a process of
+    /// the run: every wire channel with its schema, and the channels for people).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+    /// Serve the run to Foxglove (`sightline view`, as a process of the run): open Foxglove
+    /// and connect to ws://127.0.0.1:PORT (--view-port).
+    #[arg(long)]
+    view: bool,
+    /// The live view's port.
+    #[arg(long, value_name = "PORT", default_value_t = 8765, requires = "view")]
+    view_port: u16,
 }
 
 /// The service binaries the demo starts, beside `sightline` itself.
@@ -245,6 +256,11 @@ impl Process {
 
     fn exited(&mut self) -> Option<std::process::ExitStatus> {
         self.child.try_wait().ok().flatten()
+    }
+
+    /// CPU time used so far (s), while it runs.
+    fn cpu_s(&self) -> Option<f64> {
+        sightline_transport::process::cpu_seconds(Some(self.child.id()))
     }
 
     /// Resident and peak resident memory (MB), while it runs.
@@ -544,6 +560,23 @@ pub fn run(args: Args) -> Result<(), CliError> {
         &spoke(&["--u", &args.u, "--settings", &planner_settings]),
         &logs,
     )?);
+    // The onlookers: stopped after everything they watch.
+    let mut onlookers = Vec::new();
+    if let Some(path) = &args.record {
+        let mut record_args = vec!["record".to_owned(), "-o".into(), path.display().to_string()];
+        record_args.extend(spoke(&[]));
+        onlookers.push(Process::spawn("record", &sightline, &record_args, &logs)?);
+        println!("demo: recording to {}", path.display());
+    }
+    if args.view {
+        let port = args.view_port.to_string();
+        let mut view_args = vec!["view".to_owned()];
+        view_args.extend(spoke(&["--port", &port]));
+        onlookers.push(Process::spawn("view", &sightline, &view_args, &logs)?);
+        println!(
+            "demo: live view for Foxglove at ws://127.0.0.1:{port} (layout: docs/foxglove/sightline-layout.json)"
+        );
+    }
 
     let keys = Keys::default();
     let observed = Arc::new(Mutex::new(Observed::default()));
@@ -681,6 +714,14 @@ pub fn run(args: Args) -> Result<(), CliError> {
             failed = Some(format!("{} exited early with {}", p.0, p.1));
             break;
         }
+        if let Some(p) = onlookers
+            .iter_mut()
+            .find_map(|p| p.exited().map(|s| (p.name, s)))
+        {
+            println!();
+            failed = Some(format!("{} exited early with {}", p.0, p.1));
+            break;
+        }
         if started.elapsed() > overall {
             println!();
             failed = Some("the run did not finish in time".into());
@@ -707,14 +748,22 @@ pub fn run(args: Args) -> Result<(), CliError> {
         use std::io::Write as _;
         let _ = std::io::stdout().flush();
     }
-    // Memory before the services stop (the sim node reports its own).
+    // Memory and CPU before the services stop (the sim node reports its memory itself).
+    let run_s = started.elapsed().as_secs_f64();
     let memory: Vec<String> = processes
         .iter()
         .skip(1)
+        .chain(onlookers.iter())
         .filter_map(|p| {
             p.memory_mb().map(|(rss, peak)| {
+                let cpu = p.cpu_s().map_or(String::new(), |cpu| {
+                    format!(
+                        "   CPU {cpu:>6.1} s ({:>4.1}% of a core)",
+                        100.0 * cpu / run_s
+                    )
+                });
                 format!(
-                    "  {:<44} resident {rss:>6.1} MB   peak {peak:>6.1} MB",
+                    "  {:<44} resident {rss:>6.1} MB   peak {peak:>6.1} MB{cpu}",
                     p.name
                 )
             })
@@ -722,6 +771,20 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .collect();
     for process in processes.iter_mut().rev() {
         process.stop(Duration::from_secs(5));
+    }
+    // The recorder closes its file (index and summary) on SIGTERM.
+    for process in onlookers.iter_mut().rev() {
+        process.stop(Duration::from_secs(10));
+    }
+    if let Some(path) = &args.record {
+        match onlookers.first_mut().and_then(Process::exited) {
+            Some(status) if status.success() => println!("demo: recorded {}", path.display()),
+            _ => {
+                failed.get_or_insert_with(|| {
+                    format!("the recorder did not close {} cleanly", path.display())
+                });
+            }
+        }
     }
     drop(_subscribers);
     drop(_ros_subscribers);
@@ -761,7 +824,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         stats_line("newest fused frame's age at the step", &o.frame_age_ms)
     );
     if !memory.is_empty() {
-        println!("--- memory of each service at the end of the run ---");
+        println!("--- memory and CPU of each process at the end of the run ---");
         for line in &memory {
             println!("{line}");
         }

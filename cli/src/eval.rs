@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use sightline_eval::{
-    CommandMode, ControllerFactory, EvalPlan, HoldStillFactory, MethodSettings, PlannerFactory,
-    RunOptions, ScriptedSweepFactory, format_detection, format_diagnostics, format_stages,
-    format_tables, load_reach_map, reach_provider, run_plan, summarize, write_report,
+    CommandMode, ControllerFactory, EvalPlan, HoldStillFactory, MethodSettings, ObserverFactory,
+    PlannerFactory, RunOptions, ScriptedSweepFactory, format_detection, format_diagnostics,
+    format_stages, format_tables, load_reach_map, reach_provider, run_plan_observed, summarize,
+    write_report,
 };
 use sightline_perception::DepthCodec;
 use sightline_planner::BackoffConfig;
@@ -19,6 +20,7 @@ use sightline_sim::simulation::load_robot;
 use sightline_sim::{Case, DetectionMode, ScenarioFile};
 
 use crate::exit::CliError;
+use crate::replay::lockstep::{EvalRecordings, PlannerSetup, RecordingSetup};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -105,6 +107,19 @@ pub struct Args {
     /// (the commanded joints as the arm's target at once, velocities fed forward on top).
     #[arg(long, default_value = "ramp")]
     command: String,
+    /// Record each test as an MCAP file in this folder (`s1-1_all_seed007.mcap`): its
+    /// depth frames, detections, joint states, commands, the planner's status, the world's
+    /// ground truth and the channels for people, with what rebuilds the planner
+    /// (`sightline replay FILE --lockstep` re-runs it).
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
+    /// With --record: keep only the recordings of failed tests (a collision or an IK
+    /// failure).
+    #[arg(long, requires = "record")]
+    record_failures: bool,
+    /// With --record: leave the channels for people out (wire channels only).
+    #[arg(long, requires = "record")]
+    record_no_people: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -193,7 +208,7 @@ fn parse_command_mode(text: &str) -> anyhow::Result<CommandMode> {
 }
 
 /// The URDF text the scenario's robot was loaded from (part of the map's chain identity).
-fn urdf_text(scenario: &ScenarioFile) -> anyhow::Result<String> {
+pub(crate) fn urdf_text(scenario: &ScenarioFile) -> anyhow::Result<String> {
     if scenario.robot.urdf == iiwa14::URDF_PATH {
         return Ok(iiwa14::URDF.to_owned());
     }
@@ -265,21 +280,32 @@ fn planner_factory(
     Ok(factory)
 }
 
+/// The controller factory, and what a recording needs to rebuild it (the planner's).
 fn factory(
     args: &Args,
     scenario: &ScenarioFile,
     configurations: &[UConfiguration],
     settings: &mut MethodSettings,
-) -> Result<Box<dyn ControllerFactory>, CliError> {
+) -> Result<(Box<dyn ControllerFactory>, Option<PlannerSetup>), CliError> {
     match args.controller.as_str() {
-        "hold" => Ok(Box::new(HoldStillFactory)),
-        "scripted" => Ok(Box::new(ScriptedSweepFactory::default())),
-        "planner" => Ok(Box::new(planner_factory(
-            args,
-            scenario,
-            configurations,
-            settings,
-        )?)),
+        "hold" => Ok((Box::new(HoldStillFactory), None)),
+        "scripted" => Ok((Box::new(ScriptedSweepFactory::default()), None)),
+        "planner" => {
+            let factory = planner_factory(args, scenario, configurations, settings)?;
+            let needs_reach = configurations
+                .iter()
+                .any(|c| matches!(c, UConfiguration::TrackOcclReach | UConfiguration::All));
+            let setup = PlannerSetup {
+                config: factory.config.clone(),
+                command_mode: factory.command_mode,
+                reach_mode: needs_reach
+                    .then(|| parse_reach_mode(&args.reach_mode))
+                    .transpose()
+                    .map_err(CliError::usage)?,
+                reach_map: args.reach_map.clone(),
+            };
+            Ok((Box::new(factory), Some(setup)))
+        }
         other => Err(CliError::usage(anyhow!(
             "unknown controller {other:?} (expected planner, hold or scripted)"
         ))),
@@ -340,7 +366,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         initial_joints_rad: scenario.robot.initial_joints_rad.clone(),
         ..MethodSettings::default()
     };
-    let factory = factory(&args, &scenario, &configurations, &mut method)?;
+    let (factory, planner_setup) = factory(&args, &scenario, &configurations, &mut method)?;
     let mut plan = EvalPlan {
         cases,
         configurations,
@@ -350,15 +376,63 @@ pub fn run(args: Args) -> Result<(), CliError> {
     plan.sim_options.codec = codec;
     plan.sim_options.detection = detection;
     plan.sim_options.camera_dropout = args.camera_dropout.unwrap_or(0.0);
-    let run = run_plan(
+    let recordings = match &args.record {
+        Some(dir) => {
+            let setup = RecordingSetup {
+                scenario_source: args.scenario.as_ref().map_or_else(
+                    || "scenarios/paper.toml (shipped)".to_owned(),
+                    |p| p.display().to_string(),
+                ),
+                scenario: plan.scenario.clone(),
+                sim_options: plan.sim_options.clone(),
+                controller: factory.name().to_owned(),
+                planner: planner_setup,
+            };
+            let recordings = EvalRecordings::new(dir, args.record_failures, setup)
+                .with_context(|| format!("recording into {}", dir.display()))
+                .map_err(CliError::usage)?;
+            Some(if args.record_no_people {
+                recordings.without_people_channels()
+            } else {
+                recordings
+            })
+        }
+        None => None,
+    };
+    let run = run_plan_observed(
         &plan,
         factory.as_ref(),
         RunOptions {
             threads: args.threads,
             progress: !args.quiet,
         },
+        recordings.as_ref().map(|r| r as &dyn ObserverFactory),
     )
     .map_err(CliError::failure)?;
+    if let (Some(recordings), Some(dir)) = (&recordings, &args.record) {
+        let recorded = recordings.recorded();
+        let kept: Vec<_> = recorded.iter().filter(|t| t.kept).collect();
+        let bytes: u64 = kept.iter().map(|t| t.summary.file_bytes).sum();
+        println!(
+            "Recorded {} of {} tests into {} ({} bytes{})",
+            kept.len(),
+            recorded.len(),
+            dir.display(),
+            bytes,
+            if args.record_failures {
+                ", failed tests only"
+            } else {
+                ""
+            }
+        );
+        for t in &kept {
+            println!(
+                "  {}{}",
+                t.path.display(),
+                if t.failed { " (failed)" } else { "" }
+            );
+        }
+    }
     let mut summary = summarize(&run, factory.name(), [width, height], &plan.seeds);
     summary.method = method;
     summary.detection = detection;

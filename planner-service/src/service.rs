@@ -9,6 +9,11 @@
 //! `JointCommand` (real-time priority, express, dropped on congestion) and a
 //! `PlannerStatus`. The lock-step evaluation calls the same two functions in one step.
 //!
+//! With `[view] map_rate_hz` above 0 (the default 2) the map's occupied voxels go out on
+//! `<prefix>/planner/<planner_id>/map` for viewers and recorders ([`crate::map_view`]): the
+//! control thread copies the distance field's occupancy, a thread of its own makes and
+//! sends the message.
+//!
 //! With `[ros2] enabled` (the default) each step's camera goal and target are also shown on
 //! the ROS 2 graph as `geometry_msgs/msg/PoseStamped` (node `sightline_planner`, rmw_zenoh's
 //! keys): the control thread hands them to a task through a latest-wins channel and never
@@ -20,6 +25,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use nalgebra::{Isometry3, Point3};
 use sightline_planner::{
     Command, FusionCost, MapUpdate, Planner, ReachabilityScore, RealTimeConfig, StatusSummary,
     StepClock, StepInput, StepOutput, TargetSighting, UConfiguration, hold_command,
@@ -46,6 +52,7 @@ use tokio::sync::watch;
 use tracing::{info, warn};
 
 use crate::inputs::{ArmState, Inputs, TakenFrame};
+use crate::map_view::MapView;
 use crate::settings::{Ros2Output, Settings, SettingsError};
 
 /// The `planner-service` command line.
@@ -227,8 +234,10 @@ pub fn reachability(
     Ok(Some(Box::new(placed)))
 }
 
-/// The `PlannerStatus` of a step.
-fn status_of(
+/// The `PlannerStatus` of a step: its timings, terms and IK verdict, its camera goal and
+/// the target estimate (position only: the identity orientation). Public so that a
+/// lock-step re-run of the planner (a replay) reports its steps as the service does.
+pub fn status_of(
     planner_id: &str,
     seq: u64,
     now: i64,
@@ -268,6 +277,11 @@ fn status_of(
         nearest_obstacle_m: out.nearest_obstacle_m,
         frames_fused: u32::try_from(out.frames_fused).unwrap_or(u32::MAX),
         newest_frame_age_ms,
+        world_from_camera_goal: out.world_from_camera_goal,
+        // The planner tracks the target's position only: the identity orientation.
+        world_from_target: out
+            .target_in_world
+            .map(|p| Isometry3::translation(p.x, p.y, p.z)),
     }
 }
 
@@ -383,6 +397,8 @@ struct Wiring {
     _token: LivelinessToken,
     commands: Publisher<'static>,
     status: Publisher<'static>,
+    /// The map's publisher (`None` with `[view] map_rate_hz = 0`), for the map thread.
+    map: Option<Publisher<'static>>,
 }
 
 /// A subscriber that hands each sample's bytes and arrival time to `on`.
@@ -464,11 +480,23 @@ async fn declare(
         Priority::Data,
     )
     .await?;
+    let map = match settings.view.map_period() {
+        Some(_) => Some(
+            stream_publisher(
+                session,
+                keys.planner_map(&settings.planner_id)?,
+                Priority::DataLow,
+            )
+            .await?,
+        ),
+        None => None,
+    };
     Ok(Wiring {
         _subscribers: vec![depth, markers, state],
         _token: token,
         commands,
         status,
+        map,
     })
 }
 
@@ -531,9 +559,22 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
         new_frame: Arc::new(Condvar::new()),
         stop: Arc::new(AtomicBool::new(false)),
     };
-    let wiring = runtime
+    let mut wiring = runtime
         .block_on(declare(&session, &keys, &settings, &shared))
         .map_err(runtime_error)?;
+    let arm_base = Point3::from(planner.model().world_from_base().translation.vector);
+    let map_view = match wiring.map.take() {
+        Some(publisher) => MapView::start(
+            publisher,
+            &settings.view,
+            &settings.planner_id,
+            arm_base,
+            Instant::now(),
+        )
+        .context("starting the map thread")
+        .map_err(runtime_error)?,
+        None => None,
+    };
     let ros2 = if settings.ros2.enabled {
         let output = runtime
             .block_on(declare_ros2(&session, &settings.ros2))
@@ -574,9 +615,12 @@ pub fn run(args: Args) -> Result<(), ServiceError> {
     let deadline = args
         .duration_s
         .map(|s| Instant::now() + Duration::from_secs_f64(s));
-    let mut control = ControlLoop::new(planner, &settings, shared, wiring, ros2_poses);
+    let mut control = ControlLoop::new(planner, &settings, shared, wiring, ros2_poses, map_view);
     control.run(deadline)?;
     info!("planner `{}` stopping", settings.planner_id);
+    if let Some(view) = control.map_view.take() {
+        info!("map view: {}", view.stop());
+    }
     // Dropping the loop drops the poses' sender: the ROS 2 task sends what it holds and
     // ends, undeclaring its node (a bound, not a wait: it never blocks on the network).
     drop(control);
@@ -627,6 +671,8 @@ struct ControlLoop {
     last_summary: Instant,
     /// Where each step's ROS 2 poses go (`None` with `[ros2] enabled = false`).
     ros2: Option<watch::Sender<RosPoses>>,
+    /// The map for viewers (`None` with `[view] map_rate_hz = 0`).
+    map_view: Option<MapView>,
 }
 
 impl ControlLoop {
@@ -636,6 +682,7 @@ impl ControlLoop {
         shared: Shared,
         wiring: Wiring,
         ros2: Option<watch::Sender<RosPoses>>,
+        map_view: Option<MapView>,
     ) -> Self {
         let policy = settings.real_time();
         Self {
@@ -656,6 +703,7 @@ impl ControlLoop {
             summary: StatusSummary::default(),
             last_summary: Instant::now(),
             ros2,
+            map_view,
         }
     }
 
@@ -678,6 +726,11 @@ impl ControlLoop {
             let fused_since = self.since_step.frames_fused > 0;
             if self.clock.start_step(Instant::now(), fused_since) {
                 self.step(taken.latest)?;
+                // After the step's command and status are out: at most a copy of the
+                // occupancy, when a map is due.
+                if let Some(view) = &mut self.map_view {
+                    view.after_step(&self.planner, Instant::now(), now_ns());
+                }
             }
         }
         Ok(())

@@ -8,6 +8,7 @@ use serde::Deserialize;
 pub use sightline_planner::Trigger;
 use sightline_planner::{PlannerConfig, RealTimeConfig, UConfiguration};
 use sightline_reach::ReachQueryConfig;
+use sightline_schemas::OccupancyMap;
 use sightline_transport::ros2::{Distro, Ros2Settings, fully_qualified};
 
 /// The documented defaults.
@@ -76,6 +77,51 @@ impl Ros2Output {
     }
 }
 
+/// What the planner publishes for viewers and recorders: its map's occupied voxels.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewSettings {
+    /// Map messages a second (0: none), at most [`ViewSettings::MAX_MAP_RATE_HZ`].
+    pub map_rate_hz: f64,
+    /// Most voxels one map message lists, 1 to [`OccupancyMap::MAX_VOXELS`].
+    pub map_max_voxels: usize,
+}
+
+impl ViewSettings {
+    pub const MAX_MAP_RATE_HZ: f64 = 50.0;
+
+    /// The time between map messages, `None` when they are off.
+    pub fn map_period(&self) -> Option<std::time::Duration> {
+        (self.map_rate_hz > 0.0).then(|| std::time::Duration::from_secs_f64(1.0 / self.map_rate_hz))
+    }
+
+    fn validate(&self) -> Result<(), SettingsError> {
+        if !(self.map_rate_hz.is_finite()
+            && (0.0..=Self::MAX_MAP_RATE_HZ).contains(&self.map_rate_hz))
+        {
+            return Err(SettingsError::Invalid {
+                key: "view.map_rate_hz",
+                reason: format!(
+                    "must be within 0 (off) ..= {} messages a second, not {}",
+                    Self::MAX_MAP_RATE_HZ,
+                    self.map_rate_hz
+                ),
+            });
+        }
+        if !(1..=OccupancyMap::MAX_VOXELS).contains(&self.map_max_voxels) {
+            return Err(SettingsError::Invalid {
+                key: "view.map_max_voxels",
+                reason: format!(
+                    "must be within 1 ..= {}, not {}",
+                    OccupancyMap::MAX_VOXELS,
+                    self.map_max_voxels
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Everything the planner service reads.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,6 +139,7 @@ pub struct Settings {
     pub reachability: ReachabilitySettings,
     pub planner: PlannerConfig,
     pub ros2: Ros2Output,
+    pub view: ViewSettings,
 }
 
 /// Why settings could not be used.
@@ -224,6 +271,7 @@ impl Settings {
                 reason: e.to_string(),
             })?;
         }
+        self.view.validate()?;
         // The step is the control period, and the terms follow `u`.
         self.planner.step_s = 1.0 / self.rate_hz;
         self.planner.optimizer.set_configuration(self.u);
@@ -301,6 +349,43 @@ mod tests {
         assert!(Settings::from_overlay("rate_hz = -1.0\n", "t").is_err());
         assert!(Settings::from_overlay("robot_id = \"a/b\"\n", "t").is_err());
         assert!(Settings::from_overlay("u = \"everything\"\n", "t").is_err());
+    }
+
+    #[test]
+    fn the_view_section_bounds_the_map_messages_and_refuses_bad_values_and_keys() {
+        let view = Settings::defaults().unwrap().view;
+        assert_eq!(view.map_rate_hz, 2.0);
+        assert_eq!(view.map_max_voxels, 20_000);
+        assert_eq!(
+            view.map_period(),
+            Some(std::time::Duration::from_millis(500))
+        );
+        let view = Settings::from_overlay("[view]\nmap_rate_hz = 0.0\n", "t")
+            .unwrap()
+            .view;
+        assert_eq!(view.map_period(), None);
+        assert_eq!(view.map_max_voxels, 20_000);
+        let view =
+            Settings::from_overlay("[view]\nmap_rate_hz = 50.0\nmap_max_voxels = 65536\n", "t")
+                .unwrap()
+                .view;
+        assert_eq!((view.map_rate_hz, view.map_max_voxels), (50.0, 65_536));
+        for (overlay, needle) in [
+            ("[view]\nmap_rate_hz = -1.0\n", "view.map_rate_hz"),
+            ("[view]\nmap_rate_hz = 50.5\n", "view.map_rate_hz"),
+            ("[view]\nmap_rate_hz = nan\n", "view.map_rate_hz"),
+            ("[view]\nmap_rate_hz = inf\n", "view.map_rate_hz"),
+            ("[view]\nmap_max_voxels = 0\n", "view.map_max_voxels"),
+            ("[view]\nmap_max_voxels = 65537\n", "view.map_max_voxels"),
+            ("[view]\nmap_max_voxels = -3\n", "map_max_voxels"),
+            ("[view]\nmap_max_voxels = 2.5\n", "map_max_voxels"),
+            ("[view]\nmap_rate = 2.0\n", "map_rate"),
+        ] {
+            let error = Settings::from_overlay(overlay, "t")
+                .unwrap_err()
+                .to_string();
+            assert!(error.contains(needle), "{overlay}: {error}");
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@ fn main() -> std::io::Result<()> {
     let dir = PathBuf::from(
         std::env::args()
             .nth(1)
-            .unwrap_or_else(|| "schemas/golden/v1".into()),
+            .unwrap_or_else(|| "schemas/golden/v2".into()),
     );
     std::fs::create_dir_all(&dir)?;
     for (name, bytes) in sightline_schemas::golden::all() {

@@ -2,8 +2,13 @@
 //! from. A test decodes the committed buffers and compares them with these values, so a
 //! schema change that would break a running peer fails the build.
 //!
+//! Generations: `v1` (the first seven types), `v2` (adds `OccupancyMap` and
+//! `PlannerStatus`'s `world_from_camera_goal` and `world_from_target`). A released
+//! generation is never rewritten: the test also decodes every older generation, into these
+//! samples less the fields added since ([`planner_status_v1`]).
+//!
 //! Regenerate deliberately, only when adding a new generation of golden files:
-//! `cargo run -p sightline-schemas --example write_golden -- schemas/golden/v1`.
+//! `cargo run -p sightline-schemas --example write_golden -- schemas/golden/v2`.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -144,6 +149,34 @@ pub fn planner_status() -> PlannerStatus {
         nearest_obstacle_m: 0.6,
         frames_fused: 2,
         newest_frame_age_ms: 12.5,
+        world_from_camera_goal: Some(pose(0.4, 0.9, 1.1, -1.9, 0.1, 2.4)),
+        world_from_target: Some(Isometry3::translation(-1.0, 2.1, 1.5)),
+    }
+}
+
+/// [`planner_status`] as the `v1` generation holds it, before the poses were added.
+pub fn planner_status_v1() -> PlannerStatus {
+    PlannerStatus {
+        world_from_camera_goal: None,
+        world_from_target: None,
+        ..planner_status()
+    }
+}
+
+pub fn occupancy_map() -> OccupancyMap {
+    OccupancyMap {
+        header: Header::new(1_765_584_000_100_000_000, 1, "world"),
+        planner_id: "planner-1".into(),
+        voxel_size_m: 0.05,
+        origin: Vector3::new(-1.975, -1.975, 0.025),
+        dims: [80, 80, 50],
+        occupied: vec![
+            Voxel::new(0, 0, 0),
+            Voxel::new(20, 51, 23),
+            Voxel::new(21, 51, 23),
+            Voxel::new(79, 79, 49),
+        ],
+        occupied_total: 6,
     }
 }
 
@@ -166,7 +199,7 @@ pub fn world_state() -> WorldState {
     }
 }
 
-/// Every sample, as (file name, encoded buffer).
+/// Every sample of the current generation (`v2`), as (file name, encoded buffer).
 pub fn all() -> Vec<(&'static str, Vec<u8>)> {
     vec![
         ("depth_frame.bin", depth_frame().encode()),
@@ -176,5 +209,6 @@ pub fn all() -> Vec<(&'static str, Vec<u8>)> {
         ("joint_state.bin", joint_state().encode()),
         ("planner_status.bin", planner_status().encode()),
         ("world_state.bin", world_state().encode()),
+        ("occupancy_map.bin", occupancy_map().encode()),
     ]
 }

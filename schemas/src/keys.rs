@@ -8,6 +8,7 @@
 //! <prefix>/robot/<robot_id>/command      JointCommand       (planner → bridge)
 //! <prefix>/robot/<robot_id>/state        JointState         (bridge → everyone)
 //! <prefix>/planner/<planner_id>/status   PlannerStatus      (planner → everyone)
+//! <prefix>/planner/<planner_id>/map      OccupancyMap       (planner → viewers, rate-limited)
 //! <prefix>/sim/world                     WorldState         (simulator → everyone)
 //! <prefix>/alive/<role>/<id>             liveliness tokens
 //! ```
@@ -135,6 +136,16 @@ impl Keys {
         self.keyed("planner", planner_id, "status")
     }
 
+    /// The planner's occupied voxels, for viewers and recorders.
+    pub fn planner_map(&self, planner_id: &str) -> Result<String, KeyError> {
+        self.keyed("planner", planner_id, "map")
+    }
+
+    /// The maps of every planner (for a subscription).
+    pub fn all_planner_map(&self) -> String {
+        format!("{}/planner/*/map", self.prefix)
+    }
+
     /// Status of every planner (for a subscription).
     pub fn all_planner_status(&self) -> String {
         format!("{}/planner/*/status", self.prefix)
@@ -201,6 +212,12 @@ mod tests {
         );
         assert_eq!(keys.world_state(), "cell-3/lab/sim/world");
         assert_eq!(keys.all_planner_status(), "cell-3/lab/planner/*/status");
+        assert_eq!(
+            keys.planner_map("planner-1").unwrap(),
+            "cell-3/lab/planner/planner-1/map"
+        );
+        assert_eq!(keys.all_planner_map(), "cell-3/lab/planner/*/map");
+        assert!(keys.planner_map("a/b").is_err());
     }
 
     #[test]

@@ -6,6 +6,8 @@
 //!   buffer with bounded verifier options, then validates it (finite numbers, consistent
 //!   lengths, unit quaternions, known enum values) and returns a [`WireError`] that names
 //!   the message type and the field.
+//! - [`bfbs`] embeds the binary schemas (`bfbs/*.bfbs`, also made by `generate.sh`) that a
+//!   recording names for each message type.
 //! - [`keys`] is the key-expression layout under a deployment prefix. No other crate writes
 //!   a key string by hand.
 //!
@@ -15,6 +17,7 @@ mod error;
 mod fb;
 mod id;
 
+pub mod bfbs;
 pub mod golden;
 pub mod keys;
 pub mod messages;
@@ -26,6 +29,6 @@ pub use keys::{KeyError, Keys};
 pub use messages::{
     AnyMessage, BridgeMode, CameraInfo, CameraMount, DepthCodec, DepthFrame, IkOutcome,
     JointCommand, JointState, Marker, MarkerDetections, MarkerFamily, MountKind, ObjectiveTerms,
-    Obstacle, PlannerStatus, ShapeKind, StageTimings, WireMessage, WorldState,
+    Obstacle, OccupancyMap, PlannerStatus, ShapeKind, StageTimings, Voxel, WireMessage, WorldState,
 };
 pub use types::{Header, Intrinsics};

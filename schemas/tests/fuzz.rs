@@ -5,8 +5,8 @@
 
 use proptest::prelude::*;
 use sightline_schemas::{
-    AnyMessage, CameraInfo, DepthFrame, JointCommand, JointState, MarkerDetections, PlannerStatus,
-    WireMessage, WorldState, golden,
+    AnyMessage, CameraInfo, DepthFrame, JointCommand, JointState, MarkerDetections, OccupancyMap,
+    PlannerStatus, WireMessage, WorldState, golden,
 };
 
 fn decode_all(bytes: &[u8]) {
@@ -22,6 +22,7 @@ fn decode_all(bytes: &[u8]) {
     one::<JointState>(bytes);
     one::<PlannerStatus>(bytes);
     one::<WorldState>(bytes);
+    one::<OccupancyMap>(bytes);
     let _ = AnyMessage::decode(bytes);
 }
 
@@ -72,17 +73,17 @@ proptest! {
 
     #[test]
     fn random_buffers_with_a_valid_identifier_never_panic(
-        which in 0usize..7,
+        which in 0usize..8,
         mut bytes in proptest::collection::vec(any::<u8>(), 8..512),
     ) {
-        let ids = ["SLDF", "SLMD", "SLCI", "SLJC", "SLJS", "SLPS", "SLWS"];
+        let ids = ["SLDF", "SLMD", "SLCI", "SLJC", "SLJS", "SLPS", "SLWS", "SLOM"];
         bytes[4..8].copy_from_slice(ids[which].as_bytes());
         decode_all(&bytes);
     }
 
     #[test]
     fn random_multi_byte_corruption_never_panics(
-        which in 0usize..7,
+        which in 0usize..8,
         edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..16),
     ) {
         let mut bytes = goldens()[which].clone();

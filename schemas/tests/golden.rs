@@ -1,29 +1,47 @@
 //! The committed golden buffers still decode to the values they were made from, so that a
 //! schema change cannot silently break a running peer; a corrupted golden buffer is
-//! refused with an error that names its message type.
+//! refused with an error that names its message type. Every generation is kept and
+//! checked: `v1` decodes with today's code into today's samples less the fields added
+//! since.
 
 use std::path::PathBuf;
 
 use sightline_schemas::{
-    CameraInfo, DepthFrame, JointCommand, JointState, MarkerDetections, PlannerStatus, WireMessage,
-    WorldState, golden,
+    CameraInfo, DepthFrame, JointCommand, JointState, MarkerDetections, OccupancyMap,
+    PlannerStatus, WireMessage, WorldState, golden,
 };
 
-fn golden_bytes(name: &str) -> Vec<u8> {
+/// The current generation: what `golden::all()` encodes.
+const CURRENT: &str = "v2";
+
+fn golden_bytes_of(generation: &str, name: &str) -> Vec<u8> {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("golden/v1")
+        .join("golden")
+        .join(generation)
         .join(name);
     std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn check<M: WireMessage + PartialEq + std::fmt::Debug>(file: &str, expected: M) {
-    let bytes = golden_bytes(file);
-    let decoded =
-        M::decode(&bytes).unwrap_or_else(|e| panic!("golden {file} no longer decodes: {e}"));
+fn golden_bytes(name: &str) -> Vec<u8> {
+    golden_bytes_of(CURRENT, name)
+}
+
+fn check_in<M: WireMessage + PartialEq + std::fmt::Debug>(
+    generation: &str,
+    file: &str,
+    expected: M,
+) {
+    let bytes = golden_bytes_of(generation, file);
+    let decoded = M::decode(&bytes)
+        .unwrap_or_else(|e| panic!("golden {generation}/{file} no longer decodes: {e}"));
     assert_eq!(
         decoded, expected,
-        "golden {file} decodes to different values"
+        "golden {generation}/{file} decodes to different values"
     );
+}
+
+fn check<M: WireMessage + PartialEq + std::fmt::Debug>(file: &str, expected: M) {
+    check_in(CURRENT, file, expected);
 }
 
 #[test]
@@ -35,6 +53,35 @@ fn golden_buffers_still_decode() {
     check("joint_state.bin", golden::joint_state());
     check("planner_status.bin", golden::planner_status());
     check("world_state.bin", golden::world_state());
+    check("occupancy_map.bin", golden::occupancy_map());
+}
+
+#[test]
+fn the_current_generation_is_what_the_samples_encode_to() {
+    for (name, bytes) in golden::all() {
+        assert_eq!(
+            golden_bytes(name),
+            bytes,
+            "golden {CURRENT}/{name} differs from its sample's encoding: a new generation \
+             is due (see sightline_schemas::golden)"
+        );
+    }
+}
+
+#[test]
+fn the_v1_generation_still_decodes() {
+    check_in("v1", "depth_frame.bin", golden::depth_frame());
+    check_in("v1", "marker_detections.bin", golden::marker_detections());
+    check_in("v1", "camera_info.bin", golden::camera_info());
+    check_in("v1", "joint_command.bin", golden::joint_command());
+    check_in("v1", "joint_state.bin", golden::joint_state());
+    check_in("v1", "planner_status.bin", golden::planner_status_v1());
+    check_in("v1", "world_state.bin", golden::world_state());
+    // A status with the new poses left out is byte for byte what a v1 peer wrote.
+    assert_eq!(
+        golden::planner_status_v1().encode(),
+        golden_bytes_of("v1", "planner_status.bin")
+    );
 }
 
 fn corrupted_is_refused<M: WireMessage + std::fmt::Debug>(file: &str) {
@@ -68,4 +115,5 @@ fn corrupted_golden_buffers_are_refused_naming_the_type() {
     corrupted_is_refused::<JointState>("joint_state.bin");
     corrupted_is_refused::<PlannerStatus>("planner_status.bin");
     corrupted_is_refused::<WorldState>("world_state.bin");
+    corrupted_is_refused::<OccupancyMap>("occupancy_map.bin");
 }

@@ -1,10 +1,10 @@
 //! Every message type survives encode → decode unchanged, and the typed wrappers refuse
 //! values that the validation rules forbid.
 
-use nalgebra::{Quaternion, UnitQuaternion};
+use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
 use sightline_schemas::{
     AnyMessage, CameraInfo, DepthCodec, DepthFrame, JointCommand, JointState, MarkerDetections,
-    PlannerStatus, WireError, WireMessage, WorldState, golden,
+    OccupancyMap, PlannerStatus, Voxel, WireError, WireMessage, WorldState, golden,
 };
 
 fn roundtrip<M: WireMessage + PartialEq + std::fmt::Debug + Clone>(message: M) {
@@ -25,6 +25,7 @@ fn every_message_type_round_trips() {
     roundtrip(golden::joint_state());
     roundtrip(golden::planner_status());
     roundtrip(golden::world_state());
+    roundtrip(golden::occupancy_map());
 }
 
 #[test]
@@ -36,6 +37,14 @@ fn optional_parts_round_trip() {
     let mut world = golden::world_state();
     world.obstacles.clear();
     roundtrip(world);
+    roundtrip(golden::planner_status_v1());
+    let mut status = golden::planner_status();
+    status.world_from_target = None;
+    roundtrip(status);
+    let mut map = golden::occupancy_map();
+    map.occupied.clear();
+    map.occupied_total = 0;
+    roundtrip(map);
     for codec in DepthCodec::ALL {
         let mut frame = golden::depth_frame();
         frame.codec = *codec;
@@ -55,6 +64,7 @@ fn any_message_tells_types_apart() {
             AnyMessage::JointState(_) => "joint_state.bin",
             AnyMessage::PlannerStatus(_) => "planner_status.bin",
             AnyMessage::WorldState(_) => "world_state.bin",
+            AnyMessage::OccupancyMap(_) => "occupancy_map.bin",
         };
         assert_eq!(name, expected);
     }
@@ -222,4 +232,108 @@ fn oversized_buffers_are_refused_before_verification() {
         JointCommand::decode(&bytes),
         Err(WireError::TooLarge { .. })
     ));
+}
+
+#[test]
+fn occupancy_maps_are_checked_against_their_grid() {
+    let mut map = golden::occupancy_map();
+    map.occupied[1].y = 80;
+    assert_eq!(
+        invalid_field::<OccupancyMap>(&map.encode()),
+        "occupied[1].y"
+    );
+
+    let mut map = golden::occupancy_map();
+    map.dims[2] = 0;
+    assert_eq!(invalid_field::<OccupancyMap>(&map.encode()), "dims[2]");
+
+    let mut map = golden::occupancy_map();
+    map.dims[0] = OccupancyMap::MAX_DIM + 1;
+    assert_eq!(invalid_field::<OccupancyMap>(&map.encode()), "dims[0]");
+
+    let mut map = golden::occupancy_map();
+    map.occupied_total = 3;
+    assert_eq!(
+        invalid_field::<OccupancyMap>(&map.encode()),
+        "occupied_total"
+    );
+
+    let mut map = golden::occupancy_map();
+    map.dims = [2, 2, 2];
+    map.occupied = vec![Voxel::new(1, 1, 1)];
+    map.occupied_total = 9;
+    assert_eq!(
+        invalid_field::<OccupancyMap>(&map.encode()),
+        "occupied_total"
+    );
+
+    for size in [0.0, -0.05, f64::NAN, f64::INFINITY] {
+        let mut map = golden::occupancy_map();
+        map.voxel_size_m = size;
+        assert_eq!(invalid_field::<OccupancyMap>(&map.encode()), "voxel_size_m");
+    }
+
+    let mut map = golden::occupancy_map();
+    map.origin.z = f64::NAN;
+    assert_eq!(invalid_field::<OccupancyMap>(&map.encode()), "origin.z");
+
+    let mut map = golden::occupancy_map();
+    map.planner_id = "a/b".into();
+    assert_eq!(invalid_field::<OccupancyMap>(&map.encode()), "planner_id");
+}
+
+#[test]
+fn the_largest_occupancy_map_fits_and_one_more_voxel_is_refused() {
+    let mut map = golden::occupancy_map();
+    map.dims = [256, 256, 256];
+    map.occupied = (0..OccupancyMap::MAX_VOXELS)
+        .map(|i| Voxel::new((i % 256) as u16, (i / 256) as u16, 7))
+        .collect();
+    map.occupied_total = u32::MAX >> 8;
+    let bytes = map.encode();
+    assert!(
+        bytes.len() <= OccupancyMap::MAX_BYTES,
+        "{} bytes",
+        bytes.len()
+    );
+    assert_eq!(OccupancyMap::decode(&bytes).unwrap(), map);
+
+    map.occupied.push(Voxel::new(0, 0, 8));
+    assert_eq!(invalid_field::<OccupancyMap>(&map.encode()), "occupied");
+}
+
+#[test]
+fn voxel_centres_are_in_the_world() {
+    let map = golden::occupancy_map();
+    let centres: Vec<Point3<f64>> = map.voxel_centres().collect();
+    assert_eq!(centres.len(), map.occupied.len());
+    assert_eq!(centres[0], Point3::from(map.origin));
+    let expected = Point3::new(
+        -1.975 + 20.0 * 0.05,
+        -1.975 + 51.0 * 0.05,
+        0.025 + 23.0 * 0.05,
+    );
+    assert!((centres[1] - expected).norm() < 1e-12, "{}", centres[1]);
+    assert!((centres[2] - centres[1] - Vector3::new(0.05, 0.0, 0.0)).norm() < 1e-12);
+    assert!(!map.is_complete());
+}
+
+#[test]
+fn planner_status_poses_are_validated() {
+    let mut status = golden::planner_status();
+    if let Some(goal) = status.world_from_camera_goal.as_mut() {
+        goal.rotation = UnitQuaternion::new_unchecked(Quaternion::new(0.5, 0.0, 0.0, 0.0));
+    }
+    assert_eq!(
+        invalid_field::<PlannerStatus>(&status.encode()),
+        "world_from_camera_goal.orientation"
+    );
+    let mut status = golden::planner_status();
+    if let Some(target) = status.world_from_target.as_mut() {
+        target.translation.vector.x = f64::NAN;
+    }
+    assert_eq!(
+        invalid_field::<PlannerStatus>(&status.encode()),
+        "world_from_target.position.x"
+    );
 }

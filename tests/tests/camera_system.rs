@@ -616,6 +616,8 @@ async fn the_sim_node_scores_tracking_from_the_arm_and_ik_failures_from_the_plan
                 nearest_obstacle_m: 1.0,
                 frames_fused: 2,
                 newest_frame_age_ms: 5.0,
+                world_from_camera_goal: None,
+                world_from_target: None,
             };
             let _ = session.put(status_key.clone(), status.encode()).await;
             tokio::time::sleep(Duration::from_millis(50)).await; // a 20 Hz fake planner: a rate

@@ -399,6 +399,8 @@ mod tests {
             nearest_obstacle_m: 1.0,
             frames_fused: 2,
             newest_frame_age_ms: 10.0,
+            world_from_camera_goal: None,
+            world_from_target: None,
         }
         .encode()
     }

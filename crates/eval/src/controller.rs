@@ -60,6 +60,12 @@ impl ControlOutput {
 /// Drives the arm of one test, one step at a time.
 pub trait Controller {
     fn step(&mut self, observation: &Observation) -> Result<ControlOutput, ControllerError>;
+
+    /// The planner's own record of the last step, for a controller that is the planner
+    /// (what its status message is made of); `None` for any other.
+    fn last_step(&self) -> Option<&sightline_planner::StepOutput> {
+        None
+    }
 }
 
 /// One test of the plan.

@@ -5,10 +5,12 @@
 //! - [`planner`]: the planner's control step behind the seam ([`PlannerFactory`]).
 //! - [`run`]: a plan of tests (cases × configurations × seeds) run on a thread pool, one test
 //!   per worker, deterministic for a seed whatever the thread count.
+//! - [`observer`]: watching a test without changing it ([`TestObserver`]: a recording).
 //! - [`report`]: Tables I and II beside the paper's numbers, stage times, the JSON summary.
 //! - [`svg`]: the plots `--report` writes.
 
 pub mod controller;
+pub mod observer;
 pub mod planner;
 pub mod report;
 pub mod run;
@@ -21,6 +23,7 @@ pub use controller::{
     ControlOutput, Controller, ControllerError, ControllerFactory, HoldStill, HoldStillFactory,
     ScriptedSweep, ScriptedSweepFactory, StepDiagnostics, StepTimings, TestSpec,
 };
+pub use observer::{ObserverError, ObserverFactory, TestObserver};
 pub use planner::{
     CommandMode, PlannerController, PlannerFactory, ReachProvider, load_reach_map, reach_provider,
 };
@@ -29,7 +32,10 @@ pub use report::{
     RowNumbers, Summary, TestLine, format_detection, format_diagnostics, format_stages,
     format_tables, paper_numbers, quantile, summarize,
 };
-pub use run::{EvalError, EvalPlan, EvalRun, RunOptions, TestResult, run_plan, run_test};
+pub use run::{
+    EvalError, EvalPlan, EvalRun, RunOptions, TestResult, run_plan, run_plan_observed, run_test,
+    run_test_observed,
+};
 
 /// Errors writing a report.
 #[derive(Debug, thiserror::Error)]

@@ -208,6 +208,10 @@ impl Controller for PlannerController {
             timings: t,
         })
     }
+
+    fn last_step(&self) -> Option<&StepOutput> {
+        self.last.as_ref()
+    }
 }
 
 impl ControllerFactory for PlannerFactory {

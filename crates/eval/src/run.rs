@@ -13,6 +13,7 @@ use sightline_sim::{Case, ScenarioFile, SimError, SimOptions, Simulation};
 use crate::controller::{
     ControllerError, ControllerFactory, StepDiagnostics, StepTimings, TestSpec,
 };
+use crate::observer::{ObserverError, ObserverFactory};
 
 /// Errors of an evaluation run.
 #[derive(Debug, thiserror::Error)]
@@ -26,6 +27,13 @@ pub enum EvalError {
     },
     #[error(transparent)]
     Controller(#[from] ControllerError),
+    #[error("{case} / {configuration:?} / seed {seed}: {source}")]
+    Observer {
+        case: Case,
+        configuration: UConfiguration,
+        seed: u64,
+        source: ObserverError,
+    },
     #[error("cannot start {threads} worker threads: {message}")]
     Threads { threads: usize, message: String },
     #[error("an empty plan: no case, configuration or seed")]
@@ -130,8 +138,25 @@ pub fn run_test(
     spec: &TestSpec,
     factory: &dyn ControllerFactory,
 ) -> Result<TestResult, EvalError> {
+    run_test_observed(plan, spec, factory, None)
+}
+
+/// Runs one test to its end, watched by an observer from `observers` when given (which
+/// sees every step and the result, and changes nothing).
+pub fn run_test_observed(
+    plan: &EvalPlan,
+    spec: &TestSpec,
+    factory: &dyn ControllerFactory,
+    observers: Option<&dyn ObserverFactory>,
+) -> Result<TestResult, EvalError> {
     let started = Instant::now();
     let sim_error = |source| EvalError::Sim {
+        case: spec.case,
+        configuration: spec.configuration,
+        seed: spec.seed,
+        source,
+    };
+    let observer_error = |source| EvalError::Observer {
         case: spec.case,
         configuration: spec.configuration,
         seed: spec.seed,
@@ -151,6 +176,10 @@ pub fn run_test(
         .map(|o| o.nominal_speed_m_per_s)
         .collect();
     let mut controller = factory.make(spec, &sim)?;
+    let mut observer = observers
+        .map(|o| o.make(spec, &sim))
+        .transpose()
+        .map_err(observer_error)?;
     let steps = plan.scenario.timing.steps as usize;
     let mut diagnostics = Vec::with_capacity(steps);
     let mut timings = TestTimings {
@@ -162,8 +191,16 @@ pub fn run_test(
         wall_s: 0.0,
     };
     while !sim.finished() {
+        if let Some(observer) = observer.as_mut() {
+            observer.before_step(&sim).map_err(observer_error)?;
+        }
         let observation = sim.observe().map_err(sim_error)?;
         let output = controller.step(observation)?;
+        if let Some(observer) = observer.as_mut() {
+            observer
+                .after_step(observation, &output, controller.last_step())
+                .map_err(observer_error)?;
+        }
         let sim_timings = sim.timings();
         timings.render_us.push(sim_timings.render_us);
         timings.encode_us.push(sim_timings.encode_us);
@@ -175,14 +212,18 @@ pub fn run_test(
             .map_err(sim_error)?;
     }
     timings.wall_s = started.elapsed().as_secs_f64();
-    Ok(TestResult {
+    let result = TestResult {
         spec: *spec,
         metrics: sim.metrics(),
         obstacle_speeds_m_per_s,
         records: sim.into_records(),
         diagnostics,
         timings,
-    })
+    };
+    if let Some(observer) = observer {
+        observer.finish(&result).map_err(observer_error)?;
+    }
+    Ok(result)
 }
 
 /// How to run a plan.
@@ -215,6 +256,16 @@ pub fn run_plan(
     plan: &EvalPlan,
     factory: &dyn ControllerFactory,
     options: RunOptions,
+) -> Result<EvalRun, EvalError> {
+    run_plan_observed(plan, factory, options, None)
+}
+
+/// [`run_plan`], each test watched by an observer from `observers` when given.
+pub fn run_plan_observed(
+    plan: &EvalPlan,
+    factory: &dyn ControllerFactory,
+    options: RunOptions,
+    observers: Option<&dyn ObserverFactory>,
 ) -> Result<EvalRun, EvalError> {
     let specs = plan.tests();
     if specs.is_empty() {
@@ -250,7 +301,7 @@ pub fn run_plan(
             .par_iter()
             .with_max_len(1)
             .map(|spec| {
-                let result = run_test(plan, spec, factory);
+                let result = run_test_observed(plan, spec, factory, observers);
                 bar.inc(1);
                 result
             })

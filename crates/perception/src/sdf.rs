@@ -197,6 +197,28 @@ impl SignedDistanceField {
         self.occupied_cells
     }
 
+    /// Cells along x, y, z: the map's grid.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    /// Cell edge (m): the map's resolution.
+    pub fn resolution_m(&self) -> f64 {
+        self.resolution_m
+    }
+
+    /// World position of cell (0, 0, 0)'s centre.
+    pub fn first_center_m(&self) -> Vector3<f64> {
+        self.first_center_m
+    }
+
+    /// The map's occupancy at the last update, one byte a cell (1 occupied, 0 not), x
+    /// fastest: cell (x, y, z) is at `x + nx * (y + ny * z)`. A dense copy that a caller
+    /// can take in one `memcpy` and read elsewhere (the planner service's map view).
+    pub fn occupied_grid(&self) -> &[u8] {
+        &self.occupied
+    }
+
     /// Bytes held (field, occupancy copy and scratch).
     pub fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Self>()

@@ -13,6 +13,7 @@
 //!   advance in substeps, check collisions, record.
 //! - [`metrics`]: collisions, elapsed steps, IK failure and tracking rates, step traces.
 
+pub mod colour;
 pub mod detect;
 pub mod metrics;
 pub mod render;

@@ -264,7 +264,7 @@ impl Renderer {
 
 /// The pixel rectangle `[u0, u1) × [v0, v1)` a primitive can cover, or `None` when it is
 /// entirely behind the camera, beyond range or outside the image.
-fn screen_rect(
+pub(crate) fn screen_rect(
     primitive: &LocalPrimitive,
     k: &Intrinsics,
     max_range_m: f64,
@@ -330,7 +330,7 @@ fn screen_rect(
 }
 
 /// The largest angle between the optical axis and a pixel's ray (at the image corners).
-fn frustum_half_angle(k: &Intrinsics) -> f64 {
+pub(crate) fn frustum_half_angle(k: &Intrinsics) -> f64 {
     let corners = [
         (0.0, 0.0),
         (f64::from(k.width) - 1.0, 0.0),

@@ -154,6 +154,23 @@ pub fn memory_mb(pid: Option<u32>) -> Option<(f64, f64)> {
     memory_kb(pid).map(|(rss, hwm)| (rss as f64 / 1024.0, hwm as f64 / 1024.0))
 }
 
+/// CPU time (user + system, seconds) a process has used so far, from `/proc/<pid>/stat`
+/// (this process's with `None`); `None` where there is no procfs or no such process.
+pub fn cpu_seconds(pid: Option<u32>) -> Option<f64> {
+    let path = match pid {
+        Some(pid) => format!("/proc/{pid}/stat"),
+        None => "/proc/self/stat".to_owned(),
+    };
+    let stat = std::fs::read_to_string(path).ok()?;
+    // The command name (field 2) is in parentheses and may hold spaces: count from after it.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name.
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    // USER_HZ is 100 on every Linux ABI Sightline runs on (sysconf(_SC_CLK_TCK)).
+    Some(ticks as f64 / 100.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,5 +205,21 @@ mod tests {
             assert!(mb > 0.0);
         }
         assert_eq!(memory_kb(Some(u32::MAX)), None);
+    }
+
+    #[test]
+    fn this_process_has_used_cpu_time_on_linux() {
+        if cfg!(target_os = "linux") {
+            let before = cpu_seconds(None).expect("/proc/self/stat");
+            let spin = Instant::now();
+            let mut x = 0u64;
+            while spin.elapsed() < Duration::from_millis(300) {
+                x = x.wrapping_mul(31).wrapping_add(1);
+            }
+            std::hint::black_box(x);
+            let after = cpu_seconds(Some(std::process::id())).expect("/proc/<pid>/stat");
+            assert!(after >= before + 0.1, "{before} -> {after}");
+        }
+        assert_eq!(cpu_seconds(Some(u32::MAX)), None);
     }
 }

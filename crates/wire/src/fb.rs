@@ -1,12 +1,15 @@
 //! The FlatBuffers wire (`sightline-schemas`) and the domain types.
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3, Vector3};
 use sightline_ik::IkOutcomeKind;
-use sightline_perception::{DepthCodec as Codec, DepthInput, PinholeIntrinsics, RangeLimits};
+use sightline_perception::{
+    DepthCodec as Codec, DepthInput, OccupancyMap, PinholeIntrinsics, RangeLimits,
+    SignedDistanceField, VoxelKey,
+};
 use sightline_robot::CameraMount;
 use sightline_schemas::{
     CameraInfo, CameraMount as WireMount, DepthCodec, DepthFrame, Header, IkOutcome, Intrinsics,
-    JointState, Marker, MarkerDetections, MountKind,
+    JointState, Marker, MarkerDetections, MountKind, OccupancyMap as WireOccupancyMap, Voxel,
 };
 
 /// The wire's name of the world frame.
@@ -225,6 +228,211 @@ impl MarkerReport {
                 0.0
             },
         }
+    }
+}
+
+/// Why a map cannot be put on the wire.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MapToWireError {
+    #[error(
+        "the map's grid of {dims:?} voxels has a side of 0 or over the wire's {max} (a voxel index is a u16)"
+    )]
+    UnsupportedGrid { dims: [usize; 3], max: u32 },
+    #[error("an occupancy snapshot of {dims:?} cells holds {len} bytes")]
+    SizeMismatch { dims: [u32; 3], len: usize },
+}
+
+/// The grid a list of occupied voxels is in.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    dims: [u32; 3],
+    voxel_size_m: f64,
+    first_center_m: Vector3<f64>,
+}
+
+impl Grid {
+    fn new(
+        dims: [usize; 3],
+        voxel_size_m: f64,
+        first_center_m: Vector3<f64>,
+    ) -> Result<Self, MapToWireError> {
+        let side = |d: usize| {
+            u32::try_from(d)
+                .ok()
+                .filter(|&d| (1..=WireOccupancyMap::MAX_DIM).contains(&d))
+        };
+        match (side(dims[0]), side(dims[1]), side(dims[2])) {
+            (Some(x), Some(y), Some(z)) => Ok(Self {
+                dims: [x, y, z],
+                voxel_size_m,
+                first_center_m,
+            }),
+            _ => Err(MapToWireError::UnsupportedGrid {
+                dims,
+                max: WireOccupancyMap::MAX_DIM,
+            }),
+        }
+    }
+}
+
+/// A voxel packed as `z << 32 | y << 16 | x`: packed keys sort in grid order.
+fn pack(x: u32, y: u32, z: u32) -> u64 {
+    u64::from(z) << 32 | u64::from(y) << 16 | u64::from(x)
+}
+
+/// The message for the occupied voxels `keys` (packed, every one of the grid's), cut to
+/// `max_voxels` as [`occupancy_map_to_wire`] says.
+fn voxels_to_wire(
+    mut keys: Vec<u64>,
+    grid: Grid,
+    header: Header,
+    planner_id: &str,
+    max_voxels: usize,
+    keep_nearest_to: &Point3<f64>,
+) -> WireOccupancyMap {
+    let total = keys.len();
+    let limit = max_voxels.min(WireOccupancyMap::MAX_VOXELS);
+    if total > limit {
+        // The voxel holding the reference point (possibly outside the grid); clamped so
+        // that the squares below cannot overflow, and 0 for a point that is not a number.
+        let g = (keep_nearest_to.coords - grid.first_center_m) / grid.voxel_size_m;
+        let reference = [g.x, g.y, g.z].map(|v| (v + 0.5).floor().clamp(-1e9, 1e9) as i64);
+        let distance = |key: u64| -> i64 {
+            [key & 0xffff, (key >> 16) & 0xffff, key >> 32]
+                .iter()
+                .zip(&reference)
+                .map(|(&k, &r)| (k as i64 - r).pow(2))
+                .sum()
+        };
+        let mut ranked: Vec<(i64, u64)> = keys.iter().map(|&k| (distance(k), k)).collect();
+        if limit == 0 {
+            ranked.clear();
+        } else {
+            ranked.select_nth_unstable(limit - 1);
+            ranked.truncate(limit);
+        }
+        keys = ranked.into_iter().map(|(_, k)| k).collect();
+    }
+    keys.sort_unstable();
+    WireOccupancyMap {
+        header,
+        planner_id: planner_id.to_owned(),
+        voxel_size_m: grid.voxel_size_m,
+        origin: grid.first_center_m,
+        dims: grid.dims,
+        occupied: keys
+            .into_iter()
+            .map(|k| Voxel::new(k as u16, (k >> 16) as u16, (k >> 32) as u16))
+            .collect(),
+        occupied_total: u32::try_from(total).unwrap_or(u32::MAX),
+    }
+}
+
+/// The occupied voxels of `map` as the wire's [`WireOccupancyMap`], for viewers.
+///
+/// At most `max_voxels` are listed (and never more than [`WireOccupancyMap::MAX_VOXELS`]);
+/// `occupied_total` is the real count. When there are more, the ones kept are the
+/// `max_voxels` nearest to `keep_nearest_to` (the arm's base: what matters to the arm is
+/// near it), by the exact squared distance in voxels from the voxel that holds that point,
+/// ties broken by grid index: the same map always gives the same subset. The list is in
+/// grid order (z, then y, then x), whatever order the map stores its voxels in.
+///
+/// The header's frame should be the world's ([`WORLD_FRAME`]): the map is in the world.
+/// This scans every allocated block of the map (about half a millisecond for the shipped
+/// 5 cm box, ten times that at 2 cm: `cargo bench -p sightline-wire --bench
+/// occupancy_map`); a caller on a control thread takes an [`OccupancySnapshot`] instead.
+pub fn occupancy_map_to_wire(
+    map: &OccupancyMap,
+    header: Header,
+    planner_id: &str,
+    max_voxels: usize,
+    keep_nearest_to: &Point3<f64>,
+) -> Result<WireOccupancyMap, MapToWireError> {
+    let d = map.dims();
+    let r = map.resolution_m();
+    let grid = Grid::new(
+        [d[0] as usize, d[1] as usize, d[2] as usize],
+        r,
+        map.origin_m().coords + Vector3::repeat(0.5 * r),
+    )?;
+    let mut keys: Vec<u64> = Vec::new();
+    map.for_each_occupied(|k: VoxelKey| keys.push(pack(k.x, k.y, k.z)));
+    Ok(voxels_to_wire(
+        keys,
+        grid,
+        header,
+        planner_id,
+        max_voxels,
+        keep_nearest_to,
+    ))
+}
+
+/// A dense copy of the planner's occupancy, as its distance field holds it
+/// ([`SignedDistanceField::occupied_grid`]): taken on the control thread in one copy of a
+/// byte a cell (a quarter of a megabyte for the shipped 5 cm box), turned into the message
+/// elsewhere. [`to_wire`](Self::to_wire) gives what [`occupancy_map_to_wire`] gives for
+/// the map the field was last updated from.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct OccupancySnapshot {
+    pub dims: [u32; 3],
+    pub voxel_size_m: f64,
+    /// World position of cell (0, 0, 0)'s centre.
+    pub first_center_m: Vector3<f64>,
+    /// 1 for an occupied cell, 0 otherwise; x fastest.
+    pub occupied: Vec<u8>,
+}
+
+impl OccupancySnapshot {
+    /// Copies `sdf`'s occupancy, reusing this snapshot's allocation.
+    pub fn copy_from(&mut self, sdf: &SignedDistanceField) -> Result<(), MapToWireError> {
+        let grid = Grid::new(sdf.dims(), sdf.resolution_m(), sdf.first_center_m())?;
+        self.dims = grid.dims;
+        self.voxel_size_m = grid.voxel_size_m;
+        self.first_center_m = grid.first_center_m;
+        self.occupied.clear();
+        self.occupied.extend_from_slice(sdf.occupied_grid());
+        Ok(())
+    }
+
+    /// The snapshot's occupied voxels as the wire's map, cut to `max_voxels` as
+    /// [`occupancy_map_to_wire`] says.
+    pub fn to_wire(
+        &self,
+        header: Header,
+        planner_id: &str,
+        max_voxels: usize,
+        keep_nearest_to: &Point3<f64>,
+    ) -> Result<WireOccupancyMap, MapToWireError> {
+        let [nx, ny, nz] = self.dims.map(|d| d as usize);
+        let grid = Grid::new([nx, ny, nz], self.voxel_size_m, self.first_center_m)?;
+        if nx.checked_mul(ny).and_then(|a| a.checked_mul(nz)) != Some(self.occupied.len()) {
+            return Err(MapToWireError::SizeMismatch {
+                dims: self.dims,
+                len: self.occupied.len(),
+            });
+        }
+        let mut keys = Vec::new();
+        for (row, cells) in self.occupied.chunks_exact(nx).enumerate() {
+            let (y, z) = ((row % ny) as u32, (row / ny) as u32);
+            // Most cells are empty: skip them 32 at a time (an OR without an early exit,
+            // which the compiler vectorises).
+            for (chunk_index, chunk) in cells.chunks(32).enumerate() {
+                if chunk.iter().fold(0u8, |any, &c| any | c) == 0 {
+                    continue;
+                }
+                for (i, _) in chunk.iter().enumerate().filter(|(_, c)| **c != 0) {
+                    keys.push(pack((chunk_index * 32 + i) as u32, y, z));
+                }
+            }
+        }
+        Ok(voxels_to_wire(
+            keys,
+            grid,
+            header,
+            planner_id,
+            max_voxels,
+            keep_nearest_to,
+        ))
     }
 }
 

@@ -4,7 +4,8 @@
 //!
 //! - [`fb`]: the FlatBuffers wire of `sightline-schemas` (camera mounts, intrinsics and
 //!   codecs, a `DepthFrame` as the map's [`DepthInput`](sightline_perception::DepthInput),
-//!   joint states in a model's joint order, the IK's verdict, marker reports).
+//!   joint states in a model's joint order, the IK's verdict, marker reports, the planner's
+//!   occupancy map as the viewers' `OccupancyMap`).
 //! - [`sim`] (feature `sim`): the simulator's ground truth as a `WorldState` and back, and
 //!   its detections as markers; used by the sim node and the simulated camera only, so a
 //!   real camera's build pulls no simulator code.
@@ -23,7 +24,8 @@ pub mod sim;
 
 #[cfg(feature = "fb")]
 pub use fb::{
-    CameraDescription, JointMismatch, JointsInOrder, MarkerReport, WORLD_FRAME, codec_from_wire,
-    codec_to_wire, depth_input, ik_outcome_from_wire, ik_outcome_to_wire, intrinsics_from_wire,
-    intrinsics_to_wire, joints_in_order, mount_from_wire, mount_to_wire,
+    CameraDescription, JointMismatch, JointsInOrder, MapToWireError, MarkerReport,
+    OccupancySnapshot, WORLD_FRAME, codec_from_wire, codec_to_wire, depth_input,
+    ik_outcome_from_wire, ik_outcome_to_wire, intrinsics_from_wire, intrinsics_to_wire,
+    joints_in_order, mount_from_wire, mount_to_wire, occupancy_map_to_wire,
 };

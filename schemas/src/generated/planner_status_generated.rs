@@ -29,6 +29,8 @@ impl<'a> PlannerStatus<'a> {
   pub const VT_NEAREST_OBSTACLE_M: ::flatbuffers::VOffsetT = 18;
   pub const VT_FRAMES_FUSED: ::flatbuffers::VOffsetT = 20;
   pub const VT_NEWEST_FRAME_AGE_MS: ::flatbuffers::VOffsetT = 22;
+  pub const VT_WORLD_FROM_CAMERA_GOAL: ::flatbuffers::VOffsetT = 24;
+  pub const VT_WORLD_FROM_TARGET: ::flatbuffers::VOffsetT = 26;
 
   #[inline]
   pub unsafe fn init_from_table(table: ::flatbuffers::Table<'a>) -> Self {
@@ -42,6 +44,8 @@ impl<'a> PlannerStatus<'a> {
     let mut builder = PlannerStatusBuilder::new(_fbb);
     builder.add_nearest_obstacle_m(args.nearest_obstacle_m);
     builder.add_step(args.step);
+    if let Some(x) = args.world_from_target { builder.add_world_from_target(x); }
+    if let Some(x) = args.world_from_camera_goal { builder.add_world_from_camera_goal(x); }
     builder.add_newest_frame_age_ms(args.newest_frame_age_ms);
     builder.add_frames_fused(args.frames_fused);
     if let Some(x) = args.terms { builder.add_terms(x); }
@@ -126,6 +130,23 @@ impl<'a> PlannerStatus<'a> {
     // which contains a valid value in this slot
     unsafe { self._tab.get::<f32>(PlannerStatus::VT_NEWEST_FRAME_AGE_MS, Some(0.0)).unwrap()}
   }
+  /// The camera pose the step's command reaches (absent when the step set no goal).
+  #[inline]
+  pub fn world_from_camera_goal(&self) -> Option<&'a Pose> {
+    // Safety:
+    // Created from valid Table for this object
+    // which contains a valid value in this slot
+    unsafe { self._tab.get::<Pose>(PlannerStatus::VT_WORLD_FROM_CAMERA_GOAL, None)}
+  }
+  /// The planner's estimate of the target, absent when it has none. The planner tracks
+  /// the target's position only: the orientation is the identity.
+  #[inline]
+  pub fn world_from_target(&self) -> Option<&'a Pose> {
+    // Safety:
+    // Created from valid Table for this object
+    // which contains a valid value in this slot
+    unsafe { self._tab.get::<Pose>(PlannerStatus::VT_WORLD_FROM_TARGET, None)}
+  }
 }
 
 impl ::flatbuffers::Verifiable for PlannerStatus<'_> {
@@ -144,6 +165,8 @@ impl ::flatbuffers::Verifiable for PlannerStatus<'_> {
      .visit_field::<f64>("nearest_obstacle_m", Self::VT_NEAREST_OBSTACLE_M, false)?
      .visit_field::<u32>("frames_fused", Self::VT_FRAMES_FUSED, false)?
      .visit_field::<f32>("newest_frame_age_ms", Self::VT_NEWEST_FRAME_AGE_MS, false)?
+     .visit_field::<Pose>("world_from_camera_goal", Self::VT_WORLD_FROM_CAMERA_GOAL, false)?
+     .visit_field::<Pose>("world_from_target", Self::VT_WORLD_FROM_TARGET, false)?
      .finish();
     Ok(())
   }
@@ -159,6 +182,8 @@ pub struct PlannerStatusArgs<'a> {
     pub nearest_obstacle_m: f64,
     pub frames_fused: u32,
     pub newest_frame_age_ms: f32,
+    pub world_from_camera_goal: Option<&'a Pose>,
+    pub world_from_target: Option<&'a Pose>,
 }
 impl<'a> Default for PlannerStatusArgs<'a> {
   #[inline]
@@ -174,6 +199,8 @@ impl<'a> Default for PlannerStatusArgs<'a> {
       nearest_obstacle_m: 0.0,
       frames_fused: 0,
       newest_frame_age_ms: 0.0,
+      world_from_camera_goal: None,
+      world_from_target: None,
     }
   }
 }
@@ -224,6 +251,14 @@ impl<'a: 'b, 'b, A: ::flatbuffers::Allocator + 'a> PlannerStatusBuilder<'a, 'b, 
     self.fbb_.push_slot::<f32>(PlannerStatus::VT_NEWEST_FRAME_AGE_MS, newest_frame_age_ms, 0.0);
   }
   #[inline]
+  pub fn add_world_from_camera_goal(&mut self, world_from_camera_goal: &Pose) {
+    self.fbb_.push_slot_always::<&Pose>(PlannerStatus::VT_WORLD_FROM_CAMERA_GOAL, world_from_camera_goal);
+  }
+  #[inline]
+  pub fn add_world_from_target(&mut self, world_from_target: &Pose) {
+    self.fbb_.push_slot_always::<&Pose>(PlannerStatus::VT_WORLD_FROM_TARGET, world_from_target);
+  }
+  #[inline]
   pub fn new(_fbb: &'b mut ::flatbuffers::FlatBufferBuilder<'a, A>) -> PlannerStatusBuilder<'a, 'b, A> {
     let start = _fbb.start_table();
     PlannerStatusBuilder {
@@ -252,6 +287,8 @@ impl ::core::fmt::Debug for PlannerStatus<'_> {
       ds.field("nearest_obstacle_m", &self.nearest_obstacle_m());
       ds.field("frames_fused", &self.frames_fused());
       ds.field("newest_frame_age_ms", &self.newest_frame_age_ms());
+      ds.field("world_from_camera_goal", &self.world_from_camera_goal());
+      ds.field("world_from_target", &self.world_from_target());
       ds.finish()
   }
 }

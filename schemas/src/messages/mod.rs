@@ -10,6 +10,7 @@ mod depth_frame;
 mod joint_command;
 mod joint_state;
 mod marker_detections;
+mod occupancy_map;
 mod planner_status;
 mod world_state;
 
@@ -18,6 +19,7 @@ pub use depth_frame::{DepthCodec, DepthFrame};
 pub use joint_command::JointCommand;
 pub use joint_state::{BridgeMode, JointState};
 pub use marker_detections::{Marker, MarkerDetections, MarkerFamily};
+pub use occupancy_map::{OccupancyMap, Voxel};
 pub use planner_status::{IkOutcome, ObjectiveTerms, PlannerStatus, StageTimings};
 pub use world_state::{Obstacle, ShapeKind, WorldState};
 
@@ -113,6 +115,7 @@ pub enum AnyMessage {
     JointState(JointState),
     PlannerStatus(PlannerStatus),
     WorldState(WorldState),
+    OccupancyMap(OccupancyMap),
 }
 
 impl AnyMessage {
@@ -134,10 +137,12 @@ impl AnyMessage {
             PlannerStatus::decode(buf).map(Self::PlannerStatus)
         } else if is(WorldState::IDENTIFIER) {
             WorldState::decode(buf).map(Self::WorldState)
+        } else if is(OccupancyMap::IDENTIFIER) {
+            OccupancyMap::decode(buf).map(Self::OccupancyMap)
         } else {
             Err(WireError::WrongIdentifier {
                 message: "any Sightline message",
-                expected: "SLDF, SLMD, SLCI, SLJC, SLJS, SLPS or SLWS",
+                expected: "SLDF, SLMD, SLCI, SLJC, SLJS, SLPS, SLWS or SLOM",
                 found: String::from_utf8_lossy(id).into_owned(),
             })
         }
@@ -153,6 +158,7 @@ impl AnyMessage {
             Self::JointState(_) => JointState::NAME,
             Self::PlannerStatus(_) => PlannerStatus::NAME,
             Self::WorldState(_) => WorldState::NAME,
+            Self::OccupancyMap(_) => OccupancyMap::NAME,
         }
     }
 }

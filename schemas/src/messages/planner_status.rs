@@ -1,10 +1,11 @@
 use flatbuffers::FlatBufferBuilder;
+use nalgebra::Isometry3;
 
 use super::{WireMessage, wire_enum};
 use crate::error::WireError;
 use crate::fb;
 use crate::types::Header;
-use crate::validate::{self, Check};
+use crate::validate::{self, Check, pose_to_fb};
 
 wire_enum! {
     /// What the IK made of the step's goal pose.
@@ -58,6 +59,12 @@ pub struct PlannerStatus {
     pub nearest_obstacle_m: f64,
     pub frames_fused: u32,
     pub newest_frame_age_ms: f32,
+    /// The camera pose the step's command reaches; `None` when the step set no goal (and
+    /// in buffers from before the field existed).
+    pub world_from_camera_goal: Option<Isometry3<f64>>,
+    /// The planner's target estimate; `None` when it has none. The planner tracks the
+    /// target's position only, so the rotation is the identity.
+    pub world_from_target: Option<Isometry3<f64>>,
 }
 
 impl WireMessage for PlannerStatus {
@@ -93,6 +100,8 @@ impl WireMessage for PlannerStatus {
                 reachability: o.reachability,
             },
         );
+        let goal = self.world_from_camera_goal.as_ref().map(pose_to_fb);
+        let target = self.world_from_target.as_ref().map(pose_to_fb);
         let root = fb::PlannerStatus::create(
             fbb,
             &fb::PlannerStatusArgs {
@@ -106,6 +115,8 @@ impl WireMessage for PlannerStatus {
                 nearest_obstacle_m: self.nearest_obstacle_m,
                 frames_fused: self.frames_fused,
                 newest_frame_age_ms: self.newest_frame_age_ms,
+                world_from_camera_goal: goal.as_ref(),
+                world_from_target: target.as_ref(),
             },
         );
         fb::finish_planner_status_buffer(fbb, root);
@@ -157,6 +168,14 @@ impl WireMessage for PlannerStatus {
             frames_fused: m.frames_fused(),
             newest_frame_age_ms: check
                 .non_negative_f32("newest_frame_age_ms", m.newest_frame_age_ms())?,
+            world_from_camera_goal: m
+                .world_from_camera_goal()
+                .map(|pose| check.pose("world_from_camera_goal", pose))
+                .transpose()?,
+            world_from_target: m
+                .world_from_target()
+                .map(|pose| check.pose("world_from_target", pose))
+                .transpose()?,
         })
     }
 }
