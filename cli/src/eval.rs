@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow};
 use sightline_eval::{
     CommandMode, ControllerFactory, EvalPlan, HoldStillFactory, MethodSettings, ObserverFactory,
-    PlannerFactory, RunOptions, ScriptedSweepFactory, format_detection, format_diagnostics,
-    format_stages, format_tables, load_reach_map, reach_provider, run_plan_observed, summarize,
-    write_report,
+    PlannerFactory, ReachProvider, RunOptions, ScriptedSweepFactory, format_detection,
+    format_diagnostics, format_stages, format_tables, load_reach_map, reach_provider,
+    run_plan_observed, summarize, write_report,
 };
 use sightline_perception::DepthCodec;
 use sightline_planner::BackoffConfig;
@@ -216,6 +216,27 @@ pub(crate) fn urdf_text(scenario: &ScenarioFile) -> anyhow::Result<String> {
         .with_context(|| format!("reading {}", scenario.robot.urdf))
 }
 
+/// The reachability map of the scenario's arm (built and cached on first use), placed where
+/// the scenario stands the arm: what F_reach reads in the evaluation and in `render`.
+pub(crate) fn scenario_reach(
+    scenario: &ScenarioFile,
+    reach_map: Option<&Path>,
+    quiet: bool,
+    query: ReachQueryConfig,
+) -> Result<ReachProvider, CliError> {
+    let model = load_robot(scenario, Path::new(".")).map_err(CliError::usage)?;
+    let text = urdf_text(scenario).map_err(CliError::usage)?;
+    let progress = if quiet {
+        Progress::Hidden
+    } else {
+        Progress::Bars
+    };
+    let map = load_reach_map(&model, &text, reach_map, progress)
+        .context("the reachability map")
+        .map_err(CliError::failure)?;
+    Ok(reach_provider(map, *model.world_from_base(), query))
+}
+
 /// The planner factory: the configuration's switches, and a reachability map when a
 /// configuration with F_reach is in the plan.
 fn planner_factory(
@@ -229,16 +250,6 @@ fn planner_factory(
         .iter()
         .any(|c| matches!(c, UConfiguration::TrackOcclReach | UConfiguration::All));
     let reach = if needs_reach {
-        let model = load_robot(scenario, Path::new(".")).map_err(CliError::usage)?;
-        let text = urdf_text(scenario).map_err(CliError::usage)?;
-        let progress = if args.quiet {
-            Progress::Hidden
-        } else {
-            Progress::Bars
-        };
-        let map = load_reach_map(&model, &text, args.reach_map.as_deref(), progress)
-            .context("the reachability map")
-            .map_err(CliError::failure)?;
         settings.reach_mode = Some(
             match reach_mode {
                 ReachMode::Position => "position",
@@ -246,14 +257,15 @@ fn planner_factory(
             }
             .to_owned(),
         );
-        Some(reach_provider(
-            map,
-            *model.world_from_base(),
+        Some(scenario_reach(
+            scenario,
+            args.reach_map.as_deref(),
+            args.quiet,
             ReachQueryConfig {
                 mode: reach_mode,
                 kernel_radius_rad: None,
             },
-        ))
+        )?)
     } else {
         None
     };

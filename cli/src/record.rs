@@ -20,8 +20,6 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use sightline_robot::iiwa14;
 use sightline_schemas::Keys;
 use sightline_transport::process::{Throttle, shutdown_signal};
 use sightline_transport::zenoh::Session;
@@ -33,6 +31,7 @@ use sightline_view::record::{RecordOptions, RecordSummary, Recorder};
 use sightline_view::scene::SceneOptions;
 
 use crate::exit::CliError;
+use crate::model_args::PlacedArmArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -54,36 +53,8 @@ pub struct Args {
     /// Record only the wire channels, not the channels for people.
     #[arg(long)]
     no_people: bool,
-    /// The arm's URDF, for the channels for people [default: the shipped iiwa 14].
-    #[arg(long, value_name = "FILE")]
-    urdf: Option<PathBuf>,
-    /// The chain's base link.
-    #[arg(long, default_value = iiwa14::BASE_LINK)]
-    base_link: String,
-    /// The chain's tip link: the planner's camera.
-    #[arg(long, default_value = iiwa14::CAMERA_OPTICAL_FRAME)]
-    tip_link: String,
-    /// A folder searched first for `package://NAME/...` meshes (repeatable).
-    #[arg(long = "package-path", value_name = "DIR")]
-    package_path: Vec<PathBuf>,
-    /// Where the base stands in the world, x,y,z (m), as the planner's settings say.
-    #[arg(
-        long,
-        value_name = "X,Y,Z",
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        default_values_t = [-1.0, 0.5, 0.8]
-    )]
-    world_from_base_xyz_m: Vec<f64>,
-    /// The base's orientation in the world, roll,pitch,yaw (rad).
-    #[arg(
-        long,
-        value_name = "R,P,Y",
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        default_values_t = [0.0, 0.0, 0.0]
-    )]
-    world_from_base_rpy_rad: Vec<f64>,
+    #[command(flatten)]
+    arm: PlacedArmArgs,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -433,31 +404,11 @@ pub async fn record_session(
     recording.stop().await
 }
 
-fn three(what: &str, v: &[f64]) -> Result<[f64; 3], CliError> {
-    match v {
-        [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
-        _ => Err(CliError::usage(anyhow!(
-            "{what} takes three finite numbers, got {v:?}"
-        ))),
-    }
-}
-
 fn record_options(args: &Args) -> Result<RecordOptions, CliError> {
     if args.no_people {
         return Ok(RecordOptions::default());
     }
-    let [x, y, z] = three("--world-from-base-xyz-m", &args.world_from_base_xyz_m)?;
-    let [r, p, w] = three("--world-from-base-rpy-rad", &args.world_from_base_rpy_rad)?;
-    let model = crate::view::load_model(
-        args.urdf.as_deref(),
-        &args.base_link,
-        &args.tip_link,
-        &args.package_path,
-        Isometry3::from_parts(
-            Translation3::new(x, y, z),
-            UnitQuaternion::from_euler_angles(r, p, w),
-        ),
-    )?;
+    let model = args.arm.load()?;
     Ok(RecordOptions {
         people_channels: Some((
             Arc::new(model),

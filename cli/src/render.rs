@@ -12,18 +12,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use nalgebra::Point3;
-use sightline_eval::{
-    ControllerFactory, HoldStillFactory, PlannerFactory, TestSpec, load_reach_map, reach_provider,
-};
+use sightline_eval::{ControllerFactory, HoldStillFactory, PlannerFactory, TestSpec};
 use sightline_planner::config::UConfiguration;
-use sightline_reach::{Progress, ReachQueryConfig};
-use sightline_robot::iiwa14;
+use sightline_reach::ReachQueryConfig;
 use sightline_sim::colour::{
     ColourOptions, ColourRenderer, ColourScene, OVERVIEW_HFOV_DEG, ViewCone, overview_pose,
     square_pixel_intrinsics,
 };
 use sightline_sim::scenario::MountSpec;
-use sightline_sim::simulation::load_robot;
 use sightline_sim::{Case, DetectionMode, ScenarioFile, SimOptions, Simulation};
 
 use crate::exit::CliError;
@@ -140,15 +136,6 @@ fn parse_point(text: &str) -> anyhow::Result<Point3<f64>> {
     }
 }
 
-/// The URDF text the scenario's robot was loaded from (part of the map's chain identity).
-fn urdf_text(scenario: &ScenarioFile) -> anyhow::Result<String> {
-    if scenario.robot.urdf == iiwa14::URDF_PATH {
-        return Ok(iiwa14::URDF.to_owned());
-    }
-    std::fs::read_to_string(&scenario.robot.urdf)
-        .with_context(|| format!("reading {}", scenario.robot.urdf))
-}
-
 /// The controller `sightline eval` runs by default: the planner with Table III's
 /// parameters (the reachability map loaded when the configuration has F_reach).
 fn planner_factory(
@@ -160,25 +147,16 @@ fn planner_factory(
         configuration,
         UConfiguration::TrackOcclReach | UConfiguration::All
     );
-    let reach = if needs_reach {
-        let model = load_robot(scenario, Path::new(".")).map_err(CliError::usage)?;
-        let text = urdf_text(scenario).map_err(CliError::usage)?;
-        let progress = if args.quiet {
-            Progress::Hidden
-        } else {
-            Progress::Bars
-        };
-        let map = load_reach_map(&model, &text, args.reach_map.as_deref(), progress)
-            .context("the reachability map")
-            .map_err(CliError::failure)?;
-        Some(reach_provider(
-            map,
-            *model.world_from_base(),
-            ReachQueryConfig::default(),
-        ))
-    } else {
-        None
-    };
+    let reach = needs_reach
+        .then(|| {
+            crate::eval::scenario_reach(
+                scenario,
+                args.reach_map.as_deref(),
+                args.quiet,
+                ReachQueryConfig::default(),
+            )
+        })
+        .transpose()?;
     Ok(PlannerFactory::new(reach))
 }
 

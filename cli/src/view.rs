@@ -18,15 +18,13 @@
 //! in-process with its own session); [`run`] is the command, which stops on SIGINT or
 //! SIGTERM.
 
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use sightline_robot::{CollisionRequirement, LoadOptions, RobotConfig, RobotModel, iiwa14};
+use sightline_robot::RobotModel;
 use sightline_schemas::Keys;
 use sightline_transport::process::Throttle;
 use sightline_transport::zenoh::Session;
@@ -38,6 +36,7 @@ use sightline_view::scene::{Scene, SceneOptions, SceneStats};
 use sightline_view::wire_channels::{WireChannels, WireStats};
 
 use crate::exit::CliError;
+use crate::model_args::PlacedArmArgs;
 
 /// The layout file shipped for Foxglove.
 pub const LAYOUT: &str = "docs/foxglove/sightline-layout.json";
@@ -53,36 +52,8 @@ pub struct Args {
     /// The WebSocket server's port (0: any free port, printed at start).
     #[arg(long, default_value_t = 8765)]
     port: u16,
-    /// The arm's URDF [default: the shipped iiwa 14].
-    #[arg(long, value_name = "FILE")]
-    urdf: Option<PathBuf>,
-    /// The chain's base link.
-    #[arg(long, default_value = iiwa14::BASE_LINK)]
-    base_link: String,
-    /// The chain's tip link: the planner's camera (the view cone's apex).
-    #[arg(long, default_value = iiwa14::CAMERA_OPTICAL_FRAME)]
-    tip_link: String,
-    /// A folder searched first for `package://NAME/...` meshes (repeatable).
-    #[arg(long = "package-path", value_name = "DIR")]
-    package_path: Vec<PathBuf>,
-    /// Where the base stands in the world, x,y,z (m), as the planner's settings say.
-    #[arg(
-        long,
-        value_name = "X,Y,Z",
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        default_values_t = [-1.0, 0.5, 0.8]
-    )]
-    world_from_base_xyz_m: Vec<f64>,
-    /// The base's orientation in the world, roll,pitch,yaw (rad).
-    #[arg(
-        long,
-        value_name = "R,P,Y",
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        default_values_t = [0.0, 0.0, 0.0]
-    )]
-    world_from_base_rpy_rad: Vec<f64>,
+    #[command(flatten)]
+    arm: PlacedArmArgs,
     /// Most scene updates and frame transforms a second.
     #[arg(long, default_value_t = 10.0)]
     scene_rate_hz: f64,
@@ -421,43 +392,6 @@ pub async fn serve(
 
 /// The arm the view draws: the URDF given (or the shipped iiwa, with its configuration),
 /// from `base_link` to `tip_link`, placed in the world.
-pub fn load_model(
-    urdf: Option<&Path>,
-    base_link: &str,
-    tip_link: &str,
-    package_paths: &[PathBuf],
-    world_from_base: Isometry3<f64>,
-) -> Result<RobotModel, CliError> {
-    let config = match urdf {
-        None => iiwa14::config().map_err(CliError::usage)?,
-        Some(_) => RobotConfig::default(),
-    };
-    let options = LoadOptions {
-        config,
-        package_paths: package_paths.to_vec(),
-        // The view draws what it has: a mesh it cannot read leaves that link unshaped.
-        collision: CollisionRequirement::Optional,
-        ..LoadOptions::chain(base_link, tip_link)
-    };
-    let mut model = iiwa14::load_or_shipped(urdf.unwrap_or(Path::new("")), &options)
-        .with_context(|| match urdf {
-            Some(path) => format!("loading the arm from {}", path.display()),
-            None => "loading the shipped iiwa 14".to_owned(),
-        })
-        .map_err(CliError::usage)?;
-    model.set_world_from_base(world_from_base);
-    Ok(model)
-}
-
-fn three(what: &str, v: &[f64]) -> Result<[f64; 3], CliError> {
-    match v {
-        [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
-        _ => Err(CliError::usage(anyhow!(
-            "{what} takes three finite numbers, got {v:?}"
-        ))),
-    }
-}
-
 fn setup_of(args: &Args) -> Result<ViewSetup, CliError> {
     let keys = Keys::new(&args.prefix).map_err(CliError::usage)?;
     for (what, rate) in [
@@ -476,19 +410,7 @@ fn setup_of(args: &Args) -> Result<ViewSetup, CliError> {
             args.status_every_s
         )));
     }
-    let [x, y, z] = three("--world-from-base-xyz-m", &args.world_from_base_xyz_m)?;
-    let [r, p, w] = three("--world-from-base-rpy-rad", &args.world_from_base_rpy_rad)?;
-    let world_from_base = Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(r, p, w),
-    );
-    let model = load_model(
-        args.urdf.as_deref(),
-        &args.base_link,
-        &args.tip_link,
-        &args.package_path,
-        world_from_base,
-    )?;
+    let model = args.arm.load()?;
     Ok(ViewSetup {
         keys,
         model: Arc::new(model),
