@@ -94,12 +94,9 @@ pub fn cuboid(size_m: [f64; 3]) -> Capsule {
     best
 }
 
-/// The smallest bounding capsule with the given axis direction: the axis line is centred by
-/// an approximate minimal enclosing circle of the points projected on the plane normal to
-/// it. Returns `None` for an empty point set.
-pub fn capsule_along_axis(points: &[Point3<f64>], axis: &Unit<Vector3<f64>>) -> Option<Capsule> {
-    let first = points.first()?;
-    let u = axis.into_inner();
+/// Two unit vectors that make a right-handed orthonormal basis `(e1, e2, u)` with the unit
+/// vector `u`: `e1 = u × x̂` (or `u × ŷ` when `u` is within about 26° of x̂), `e2 = u × e1`.
+pub fn perpendicular_basis(u: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let helper = if u.x.abs() < 0.9 {
         Vector3::x()
     } else {
@@ -107,6 +104,16 @@ pub fn capsule_along_axis(points: &[Point3<f64>], axis: &Unit<Vector3<f64>>) -> 
     };
     let e1 = u.cross(&helper).normalize();
     let e2 = u.cross(&e1);
+    (e1, e2)
+}
+
+/// The smallest bounding capsule with the given axis direction: the axis line is centred by
+/// an approximate minimal enclosing circle of the points projected on the plane normal to
+/// it. Returns `None` for an empty point set.
+pub fn capsule_along_axis(points: &[Point3<f64>], axis: &Unit<Vector3<f64>>) -> Option<Capsule> {
+    let first = points.first()?;
+    let u = axis.into_inner();
+    let (e1, e2) = perpendicular_basis(&u);
     let project = |p: &Point3<f64>| (p.coords.dot(&e1), p.coords.dot(&e2), p.coords.dot(&u));
 
     // Start at the centre of the projected bounding rectangle.

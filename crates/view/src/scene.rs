@@ -58,6 +58,7 @@ use foxglove::{Channel, Context, Encode, Schema};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use sightline_perception::DepthDecoder;
+use sightline_robot::fit::perpendicular_basis;
 use sightline_robot::{Capsule, RobotModel};
 use sightline_schemas::{
     AnyMessage, CameraInfo, DepthFrame, JointState, MountKind, ObjectiveTerms, Obstacle,
@@ -922,14 +923,7 @@ fn view_cone(
     if length <= 1e-6 || !length.is_finite() {
         return None;
     }
-    let w = axis / length;
-    let helper = if w.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let u = w.cross(&helper).normalize();
-    let v = w.cross(&u);
+    let (u, v) = perpendicular_basis(&(axis / length));
     let radius = radius_m.max(0.0);
     let rim: Vec<Point3<f64>> = (0..CONE_SEGMENTS)
         .map(|i| {
